@@ -1,0 +1,1 @@
+"""Algorithms as losses: ``loss(model, params, batch, cfg) -> (loss, metrics)``."""

@@ -1,0 +1,63 @@
+"""PPO's loss (Schulman et al. 2017), as in openai/baselines ppo2 for MuJoCo."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from proxrl.config import PPOConfig
+from proxrl.distributions import gaussian_entropy, gaussian_log_prob
+
+__all__ = ["Batch", "ppo_loss", "clipped_surrogate", "value_loss"]
+
+
+class Batch(NamedTuple):
+    """A (mini)batch of transitions; every field has the batch dimension first."""
+
+    obs: jax.Array
+    actions: jax.Array
+    logp: jax.Array
+    values: jax.Array
+    advantages: jax.Array
+    returns: jax.Array
+
+
+def clipped_surrogate(ratio: jax.Array, adv: jax.Array, clip: float) -> jax.Array:
+    """L^CLIP as a loss: mean max(-A r, -A clip(r, 1 - eps, 1 + eps))."""
+    return jnp.mean(jnp.maximum(-adv * ratio, -adv * jnp.clip(ratio, 1.0 - clip, 1.0 + clip)))
+
+
+def value_loss(v: jax.Array, v_old: jax.Array, returns: jax.Array, clip: float | None) -> jax.Array:
+    """1/2 mean (V - R)^2, or with clipping 1/2 mean max((V - R)^2, (V_old + clip(V - V_old) - R)^2)."""
+    unclipped = (v - returns) ** 2
+    if clip is None:
+        return 0.5 * jnp.mean(unclipped)
+    v_clipped = v_old + jnp.clip(v - v_old, -clip, clip)
+    return 0.5 * jnp.mean(jnp.maximum(unclipped, (v_clipped - returns) ** 2))
+
+
+def ppo_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """loss = L^CLIP + vf_coef * L^V - ent_coef * H (a loss to minimise: -L of the paper)."""
+    mu, log_std = model.dist(params, batch.obs)
+    logp = gaussian_log_prob(mu, log_std, batch.actions)
+    log_ratio = logp - batch.logp
+    ratio = jnp.exp(log_ratio)
+    adv = batch.advantages
+    if cfg.norm_adv:
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+    pg_loss = clipped_surrogate(ratio, adv, cfg.clip_coef)
+    v = model.value(params, batch.obs)
+    v_loss = value_loss(v, batch.values, batch.returns, cfg.clip_coef if cfg.clip_vloss else None)
+    entropy = jnp.mean(gaussian_entropy(log_std))
+    loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+    metrics = {
+        "losses/policy_loss": pg_loss,
+        "losses/value_loss": v_loss,
+        "losses/entropy": entropy,
+        "losses/approx_kl": jnp.mean((ratio - 1.0) - log_ratio),
+        "losses/clipfrac": jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_coef).astype(jnp.float32)),
+        "charts/log_std": jnp.mean(log_std),
+    }
+    return loss, metrics

@@ -1,0 +1,80 @@
+"""Command line: ``proxrl train`` and ``proxrl eval`` (tyro; every field is documented in --help)."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated
+
+import tyro
+
+from proxrl.config import ConfigError, TrainConfig
+
+__all__ = ["main", "EvalArgs"]
+
+
+@dataclass
+class EvalArgs:
+    """Evaluate the deterministic (mean-action) policy of a run with its saved normaliser."""
+
+    run_dir: Annotated[str, tyro.conf.Positional]
+    """Run directory written by ``proxrl train``."""
+    episodes: int = 10
+    """Number of evaluation episodes."""
+    seed: int = 12345
+    """Seed of the evaluation env."""
+    video: bool = False
+    """Write an MP4 of the first episode to RUN_DIR/videos (needs MuJoCo rendering and moviepy)."""
+
+
+def _train(cfg: TrainConfig) -> int:
+    from proxrl.train import train
+
+    result = train(cfg)
+    last = result.metrics[-1] if result.metrics else {}
+    rets = [
+        m["charts/episodic_return"]
+        for m in result.metrics[-10:]
+        if m["charts/episodic_return"] == m["charts/episodic_return"]
+    ]
+    mean_ret = sum(rets) / len(rets) if rets else float("nan")
+    print(
+        f"done: {last.get('global_step', 0)} steps, {last.get('charts/sps', 0):.0f} steps/s, "
+        f"mean episodic return (last 10 iterations) {mean_ret:.1f}"
+        + (f", run dir {cfg.run_dir}" if cfg.run_dir else "")
+    )
+    return 0
+
+
+def _eval(args: EvalArgs) -> int:
+    from proxrl.evaluate import evaluate
+
+    returns, video = evaluate(Path(args.run_dir), args.episodes, args.seed, args.video)
+    import numpy as np
+
+    print(f"{args.episodes} episodes: return {np.mean(returns):.1f} +- {np.std(returns):.1f}")
+    if video:
+        print(f"video: {video}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``proxrl`` command."""
+    cmd = tyro.extras.subcommand_cli_from_dict(
+        {"train": TrainConfig, "eval": EvalArgs},
+        args=argv,
+        prog="proxrl",
+        description="proxrl: proximity-constrained reinforcement learning",
+    )
+    try:
+        if isinstance(cmd, TrainConfig):
+            return _train(cmd)
+        return _eval(cmd)
+    except ConfigError as e:
+        print(f"proxrl: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,348 @@
+"""Configuration dataclasses and their validation.
+
+Every field has a one-line docstring (it becomes ``proxrl train --help``). Validation runs at
+construction of a run, before any compile or env step, and raises :class:`ConfigError` whose
+message names the field, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+__all__ = [
+    "ConfigError",
+    "ConstraintConfig",
+    "ExactConfig",
+    "PolicyConfig",
+    "PPOConfig",
+    "TrainConfig",
+    "closest",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration value is invalid. The message names the field, the value and what is allowed."""
+
+    def __init__(self, field_name: str, value: Any, allowed: str) -> None:
+        self.field = field_name
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{field_name}={value!r} is invalid: {allowed}")
+
+
+def closest(name: str, options: list[str] | tuple[str, ...]) -> str:
+    """Return ' (did you mean X?)' for the closest option to ``name``, or ''."""
+    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
+    return f" (did you mean {match[0]!r}?)" if match else ""
+
+
+@dataclass
+class PolicyConfig:
+    """Actor and critic networks."""
+
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of both the actor and the critic MLP."""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """Hidden activation."""
+    log_std_init: float = 0.0
+    """Initial log standard deviation of the Gaussian policy."""
+    state_dependent_std: bool = False
+    """If true the log-std is a head of the actor MLP; otherwise a state-independent parameter."""
+
+
+@dataclass
+class PPOConfig:
+    """PPO hyperparameters (defaults: openai/baselines PPO for MuJoCo)."""
+
+    learning_rate: float = 3e-4
+    """Adam (or SGD) step size."""
+    anneal_lr: bool = True
+    """Anneal the learning rate linearly to 0 over training."""
+    num_steps: int = 256
+    """Steps per environment per rollout; batch = num_envs * num_steps."""
+    num_epochs: int = 10
+    """Passes over each rollout batch."""
+    num_minibatches: int = 32
+    """Minibatches per epoch; must divide the batch."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_coef: float = 0.2
+    """PPO surrogate clipping epsilon."""
+    clip_vloss: bool = True
+    """Clip the value loss around the old values (baselines does)."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient (0 in the paper's PPO; the bonus is a baseline the paper compares against)."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    norm_adv: bool = True
+    """Normalise advantages per minibatch."""
+    optimizer: Literal["adam", "sgd"] = "adam"
+    """Optimizer. SGD makes the exact update reduce to eq. (2) of the paper."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+
+
+@dataclass
+class ExactConfig:
+    """Inner loop of the exact update (Algorithm 1)."""
+
+    noise: float = 0.0
+    """Std of the Gaussian noise added to theta_t before the inner loop (Algorithm 1's 'Noise')."""
+    max_steps: int = 20
+    """Cap on inner-loop iterations."""
+    tol: float = 1e-7
+    """Stop when the global L2 norm of the inner-loop change is below this."""
+    step_size: float = 1.0
+    """Inner-loop step (in the optimizer's preconditioned metric); 1.0 is a fixed-point iteration."""
+
+
+STATISTICS = ("entropy", "mean_action", "log_std", "std", "distribution", "value")
+DISTANCES = ("squared", "absolute", "huber", "inverse_huber", "kl")
+ANCHORS = ("ema", "previous", "ema_statistic")
+MAGNITUDES = ("constant", "exponential", "linear", "adaptive")
+UPDATES = ("fast", "exact")
+
+
+@dataclass
+class ConstraintConfig:
+    """One proximity constraint k * d(f(anchor), f(theta)) and how it is optimised."""
+
+    statistic: str = "entropy"
+    """Proximity statistic f: entropy | mean_action | log_std | std | distribution | value (or a registered name)."""
+    distance: str = "squared"
+    """Distance d: squared | absolute | huber | inverse_huber | kl."""
+    anchor: str = "ema"
+    """Anchor theta-tilde: ema (EMA of parameters) | previous (previous iterate) | ema_statistic (debiased EMA of f)."""
+    decay: float = 0.99
+    """EMA decay of the anchor, in [0, 1). Decay 0 equals 'previous'."""
+    anchor_every: Literal["step", "iteration"] = "step"
+    """Update the anchor after every gradient step or once per rollout iteration."""
+    k: float = 0.01
+    """Magnitude k of the proximity constraint (paper: 0.01)."""
+    magnitude: str = "constant"
+    """Schedule of k: constant | exponential | linear | adaptive."""
+    k_decay: float = 0.999
+    """Per-iteration factor of the exponential schedule."""
+    k_final: float = 0.0
+    """Final k of the linear schedule (reached at the end of training)."""
+    target: float = 0.01
+    """Target distance of the adaptive schedule (k doubles above 1.5x target, halves below target/1.5)."""
+    huber_delta: float = 1.0
+    """Delta of the Huber distance."""
+    update: Literal["fast", "exact"] = "fast"
+    """fast: Algorithm 2 (penalty added to the loss); exact: Algorithm 1 (inner proximal loop)."""
+    exact: ExactConfig = field(default_factory=ExactConfig)
+    """Inner loop of the exact update."""
+
+
+@dataclass
+class TrainConfig:
+    """A training run: ``proxrl train``."""
+
+    env: str = "Hopper-v5"
+    """Gymnasium environment id (Box action space)."""
+    algo: Literal["ppo", "pc-ppo"] = "pc-ppo"
+    """ppo: plain PPO; pc-ppo: PPO with the proximity constraint(s) below."""
+    seed: int = 0
+    """Random seed (network init, sampling, env resets)."""
+    total_steps: int = 1_000_000
+    """Total environment steps."""
+    num_envs: int = 8
+    """Number of vectorised environments."""
+    run_dir: str | None = None
+    """Run directory (config, metrics, TensorBoard, checkpoints); None writes nothing to disk."""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Networks."""
+    proximity: ConstraintConfig = field(default_factory=ConstraintConfig)
+    """The proximity constraint used by pc-ppo."""
+    extra_constraints: tuple[ConstraintConfig, ...] = ()
+    """Further constraints combined with the first (Python API)."""
+    normalize_obs: bool = True
+    """Normalise observations with running statistics shared across the vector of envs."""
+    normalize_reward: bool = True
+    """Scale rewards by the running std of the discounted return."""
+    clip_obs: float = 10.0
+    """Clip normalised observations to [-clip_obs, clip_obs]."""
+    clip_reward: float = 10.0
+    """Clip scaled rewards to [-clip_reward, clip_reward]."""
+    checkpoint_every: int = 50
+    """Write a checkpoint every N iterations (and at the end); 0 only at the end."""
+    keep_checkpoints: int = 3
+    """Number of most recent checkpoints kept."""
+    tensorboard: bool = True
+    """Write TensorBoard event files."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    @property
+    def batch_size(self) -> int:
+        return self.num_envs * self.ppo.num_steps
+
+    @property
+    def minibatch_size(self) -> int:
+        return self.batch_size // self.ppo.num_minibatches
+
+    @property
+    def num_iterations(self) -> int:
+        return max(1, self.total_steps // self.batch_size)
+
+    def constraints(self) -> tuple[ConstraintConfig, ...]:
+        """The active proximity constraints (none for plain PPO)."""
+        if self.algo == "ppo":
+            return ()
+        return (self.proximity, *self.extra_constraints)
+
+
+def _positive(name: str, value: float, integer: bool = False) -> None:
+    if integer and (not isinstance(value, int) or isinstance(value, bool)):
+        raise ConfigError(name, value, "must be a positive integer")
+    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(name, value, "must be a finite number > 0")
+
+
+def _in_range(name: str, value: float, lo: float, hi: float, hi_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and lo <= value
+    ok = ok and (value < hi if hi_open else value <= hi)
+    if not ok:
+        raise ConfigError(name, value, f"must be in [{lo}, {hi}{')' if hi_open else ']'}")
+
+
+def _choice(name: str, value: str, options: tuple[str, ...] | list[str]) -> None:
+    if value not in options:
+        raise ConfigError(name, value, f"must be one of {', '.join(options)}{closest(str(value), options)}")
+
+
+def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
+    """Check one constraint's fields; combinations needing the policy are checked in ``proximity``."""
+    from proxrl.proximity import distances, statistics
+
+    _choice(f"{prefix}.statistic", c.statistic, sorted(statistics.REGISTRY))
+    _choice(f"{prefix}.distance", c.distance, sorted(distances.REGISTRY))
+    _choice(f"{prefix}.anchor", c.anchor, ANCHORS)
+    _choice(f"{prefix}.magnitude", c.magnitude, MAGNITUDES)
+    _choice(f"{prefix}.update", c.update, UPDATES)
+    _choice(f"{prefix}.anchor_every", c.anchor_every, ("step", "iteration"))
+    _in_range(f"{prefix}.decay", c.decay, 0.0, 1.0, hi_open=True)
+    _in_range(f"{prefix}.k", c.k, 0.0, math.inf, hi_open=True)
+    _in_range(f"{prefix}.k_decay", c.k_decay, 0.0, 1.0)
+    _in_range(f"{prefix}.k_final", c.k_final, 0.0, math.inf, hi_open=True)
+    _positive(f"{prefix}.target", c.target)
+    _positive(f"{prefix}.huber_delta", c.huber_delta)
+    _in_range(f"{prefix}.exact.noise", c.exact.noise, 0.0, math.inf, hi_open=True)
+    _positive(f"{prefix}.exact.max_steps", c.exact.max_steps, integer=True)
+    _positive(f"{prefix}.exact.tol", c.exact.tol)
+    _in_range(f"{prefix}.exact.step_size", c.exact.step_size, 1e-6, 1.0)
+    stat = statistics.REGISTRY[c.statistic]
+    dist = distances.REGISTRY[c.distance]
+    if dist.needs_distribution and stat.kind != "distribution":
+        raise ConfigError(
+            f"{prefix}.distance",
+            c.distance,
+            f"the KL distance needs a distribution statistic (e.g. 'distribution'), not '{c.statistic}' ({stat.kind})",
+        )
+    if stat.kind == "distribution" and not dist.needs_distribution:
+        raise ConfigError(
+            f"{prefix}.distance", c.distance, f"statistic '{c.statistic}' is a distribution: use distance 'kl'"
+        )
+    if c.anchor == "ema_statistic" and stat.per_state:
+        raise ConfigError(
+            f"{prefix}.anchor",
+            c.anchor,
+            f"statistic '{c.statistic}' is per state; an EMA of it across batches is meaningless: use 'ema' or 'previous'",
+        )
+
+
+def validate(cfg: TrainConfig) -> None:
+    """Validate a :class:`TrainConfig`; raise :class:`ConfigError` on the first bad field."""
+    if not isinstance(cfg.env, str) or not cfg.env:
+        raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
+    _choice("algo", cfg.algo, ("ppo", "pc-ppo"))
+    if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
+        raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
+    _positive("num_envs", cfg.num_envs, integer=True)
+    _positive("total_steps", cfg.total_steps, integer=True)
+    p = cfg.ppo
+    _positive("ppo.learning_rate", p.learning_rate)
+    _positive("ppo.num_steps", p.num_steps, integer=True)
+    _positive("ppo.num_epochs", p.num_epochs, integer=True)
+    _positive("ppo.num_minibatches", p.num_minibatches, integer=True)
+    if cfg.batch_size % p.num_minibatches != 0:
+        raise ConfigError(
+            "ppo.num_minibatches",
+            p.num_minibatches,
+            f"must divide the batch num_envs*num_steps = {cfg.num_envs}*{p.num_steps} = {cfg.batch_size}",
+        )
+    if cfg.minibatch_size < 2:
+        raise ConfigError("ppo.num_minibatches", p.num_minibatches, "minibatches need at least 2 samples")
+    if cfg.total_steps < cfg.batch_size:
+        raise ConfigError("total_steps", cfg.total_steps, f"must be at least one batch ({cfg.batch_size})")
+    _in_range("ppo.gamma", p.gamma, 0.0, 1.0)
+    _in_range("ppo.gae_lambda", p.gae_lambda, 0.0, 1.0)
+    _positive("ppo.clip_coef", p.clip_coef)
+    _in_range("ppo.vf_coef", p.vf_coef, 0.0, math.inf, hi_open=True)
+    if not math.isfinite(p.ent_coef):
+        raise ConfigError("ppo.ent_coef", p.ent_coef, "must be finite")
+    _positive("ppo.max_grad_norm", p.max_grad_norm)
+    _choice("ppo.optimizer", p.optimizer, ("adam", "sgd"))
+    _positive("ppo.adam_eps", p.adam_eps)
+    if not cfg.policy.hidden_sizes:
+        raise ConfigError("policy.hidden_sizes", cfg.policy.hidden_sizes, "needs at least one layer")
+    for w in cfg.policy.hidden_sizes:
+        _positive("policy.hidden_sizes", w, integer=True)
+    _choice("policy.activation", cfg.policy.activation, ("tanh", "relu"))
+    if not math.isfinite(cfg.policy.log_std_init):
+        raise ConfigError("policy.log_std_init", cfg.policy.log_std_init, "must be finite")
+    _positive("clip_obs", cfg.clip_obs)
+    _positive("clip_reward", cfg.clip_reward)
+    if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
+        raise ConfigError("checkpoint_every", cfg.checkpoint_every, "must be an integer >= 0")
+    _positive("keep_checkpoints", cfg.keep_checkpoints, integer=True)
+    for i, c in enumerate(cfg.constraints()):
+        validate_constraint(c, "proximity" if i == 0 else f"extra_constraints[{i - 1}]")
+    updates = {c.update for c in cfg.constraints()}
+    if len(updates) > 1:
+        raise ConfigError(
+            "extra_constraints", [c.update for c in cfg.constraints()], "all constraints share one update"
+        )
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """A JSON-ready dict of a config dataclass."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict[str, Any]) -> TrainConfig:
+    """Rebuild a :class:`TrainConfig` from :func:`to_dict` output."""
+
+    def build(cls: type, data: dict[str, Any]) -> Any:
+        kwargs = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in data:
+                continue
+            v = data[f.name]
+            if f.name in ("ppo",):
+                v = build(PPOConfig, v)
+            elif f.name == "policy":
+                v = build(PolicyConfig, v)
+            elif f.name == "proximity":
+                v = build(ConstraintConfig, v)
+            elif f.name == "extra_constraints":
+                v = tuple(build(ConstraintConfig, x) for x in v)
+            elif f.name == "exact":
+                v = build(ExactConfig, v)
+            elif f.name == "hidden_sizes":
+                v = tuple(v)
+            kwargs[f.name] = v
+        return cls(**kwargs)
+
+    return build(TrainConfig, d)

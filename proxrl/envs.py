@@ -1,0 +1,165 @@
+"""Vectorised Gymnasium environments, checks, and running normalisation statistics.
+
+Environments autoreset in SAME_STEP mode: when an episode ends, ``step`` returns the first
+observation of the next episode and the true final observation in ``info['final_obs']``, so a
+time-limit truncation can be bootstrapped from the value of the real final state.
+
+Observation normalisation and reward scaling use one set of running statistics for the whole
+vector of envs (as SB3's VecNormalize), updated on the host with NumPy; their state is part of
+the checkpoint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from proxrl.config import ConfigError, closest
+
+__all__ = ["make_vec_env", "check_spaces", "RunningMeanStd", "Normalizer", "EnvError"]
+
+
+class EnvError(ValueError):
+    """The environment produced or declared something proxrl cannot use."""
+
+
+def check_spaces(env_id: str, obs_space: gym.Space, act_space: gym.Space) -> None:
+    """Raise :class:`ConfigError` unless the spaces are a flat Box observation and a finite Box action."""
+    if isinstance(act_space, gym.spaces.Discrete):
+        raise ConfigError(
+            "env",
+            env_id,
+            f"has a Discrete action space {act_space}; proxrl's PPO needs a Box (continuous) action space for now",
+        )
+    if not isinstance(act_space, gym.spaces.Box):
+        raise ConfigError("env", env_id, f"has action space {act_space}; only Box action spaces are supported")
+    if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
+        raise ConfigError("env", env_id, f"has an unbounded action space {act_space}; its Box bounds must be finite")
+    if len(act_space.shape) != 1:
+        raise ConfigError("env", env_id, f"has action shape {act_space.shape}; only flat (1-D) actions are supported")
+    if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
+        raise ConfigError(
+            "env", env_id, f"has observation space {obs_space}; only flat (1-D) Box observations are supported"
+        )
+    if not np.issubdtype(obs_space.dtype, np.floating) and not np.issubdtype(obs_space.dtype, np.integer):
+        raise ConfigError("env", env_id, f"has observation dtype {obs_space.dtype}; a numeric dtype is needed")
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise :class:`ConfigError` for an unregistered id, suggesting the closest registered one."""
+    if env_id not in gym.registry:
+        raise ConfigError("env", env_id, f"is not a registered Gymnasium id{closest(env_id, list(gym.registry))}")
+
+
+def make_vec_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
+    """A SyncVectorEnv of ``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks."""
+    check_env_id(env_id)
+    envs = gym.make_vec(
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+    )
+    try:
+        check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
+    except ConfigError:
+        envs.close()
+        raise
+    return envs
+
+
+@dataclass
+class RunningMeanStd:
+    """Running mean and variance (Chan et al. parallel update), float64."""
+
+    shape: tuple[int, ...] = ()
+    mean: np.ndarray = field(default=None)  # type: ignore[assignment]
+    var: np.ndarray = field(default=None)  # type: ignore[assignment]
+    count: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if self.mean is None:
+            self.mean = np.zeros(self.shape, np.float64)
+        if self.var is None:
+            self.var = np.ones(self.shape, np.float64)
+
+    def update(self, x: np.ndarray) -> None:
+        """Merge the batch ``x`` (first axis = samples)."""
+        b_mean, b_var, b_count = x.mean(axis=0), x.var(axis=0), x.shape[0]
+        delta = b_mean - self.mean
+        tot = self.count + b_count
+        self.mean = self.mean + delta * b_count / tot
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / tot
+        self.var = m2 / tot
+        self.count = tot
+
+
+@dataclass
+class Normalizer:
+    """Observation normalisation and reward scaling by the running std of the discounted return."""
+
+    obs_dim: int
+    num_envs: int
+    gamma: float
+    clip_obs: float = 10.0
+    clip_reward: float = 10.0
+    normalize_obs: bool = True
+    normalize_reward: bool = True
+    epsilon: float = 1e-8
+    obs_rms: RunningMeanStd = field(init=False)
+    ret_rms: RunningMeanStd = field(init=False)
+    returns: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.obs_rms = RunningMeanStd((self.obs_dim,))
+        self.ret_rms = RunningMeanStd(())
+        self.returns = np.zeros(self.num_envs, np.float64)
+
+    def obs(self, obs: np.ndarray, update: bool = True) -> np.ndarray:
+        """(obs - mean) / sqrt(var + eps), clipped; updates the statistics first when ``update``."""
+        if not self.normalize_obs:
+            return obs.astype(np.float32)
+        if update:
+            self.obs_rms.update(obs)
+        return self.apply_obs(obs)
+
+    def apply_obs(self, obs: np.ndarray) -> np.ndarray:
+        """Normalise with the current statistics, no update."""
+        if not self.normalize_obs:
+            return obs.astype(np.float32)
+        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
+        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+
+    def reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        """R <- gamma R + r; r / sqrt(Var[R] + eps), clipped; R <- 0 where the episode ended."""
+        if not self.normalize_reward:
+            return reward.astype(np.float32)
+        self.returns = self.returns * self.gamma + reward
+        self.ret_rms.update(self.returns)
+        scaled = np.clip(reward / np.sqrt(self.ret_rms.var + self.epsilon), -self.clip_reward, self.clip_reward)
+        self.returns[done] = 0.0
+        return scaled.astype(np.float32)
+
+    def state_dict(self) -> dict[str, np.ndarray]:
+        return {
+            "obs_mean": self.obs_rms.mean,
+            "obs_var": self.obs_rms.var,
+            "obs_count": np.asarray(self.obs_rms.count),
+            "ret_mean": np.asarray(self.ret_rms.mean),
+            "ret_var": np.asarray(self.ret_rms.var),
+            "ret_count": np.asarray(self.ret_rms.count),
+            "returns": self.returns,
+        }
+
+    def load_state_dict(self, d: dict[str, np.ndarray]) -> None:
+        self.obs_rms.mean = np.asarray(d["obs_mean"], np.float64)
+        self.obs_rms.var = np.asarray(d["obs_var"], np.float64)
+        self.obs_rms.count = float(d["obs_count"])
+        self.ret_rms.mean = np.asarray(d["ret_mean"], np.float64)
+        self.ret_rms.var = np.asarray(d["ret_var"], np.float64)
+        self.ret_rms.count = float(d["ret_count"])
+        returns = np.asarray(d["returns"], np.float64)
+        if returns.shape == self.returns.shape:
+            self.returns = returns

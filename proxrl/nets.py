@@ -1,0 +1,96 @@
+"""Actor and critic MLPs (Flax), with orthogonal initialisation as in baselines/CleanRL.
+
+The parameters are a plain dict ``{"actor": ..., "critic": ...}``. :class:`ActorCritic` is a
+static, hashable description of the networks; its methods are pure functions of the parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from proxrl.config import PolicyConfig
+
+__all__ = ["ActorCritic", "Params"]
+
+Params = dict
+
+
+def _dense(features: int, scale: float) -> nn.Dense:
+    return nn.Dense(features, kernel_init=nn.initializers.orthogonal(scale), bias_init=nn.initializers.zeros)
+
+
+class _MLP(nn.Module):
+    hidden: tuple[int, ...]
+    out: int
+    out_scale: float
+    activation: str
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        act = jnp.tanh if self.activation == "tanh" else nn.relu
+        for w in self.hidden:
+            x = act(_dense(w, float(np.sqrt(2.0)))(x))
+        return _dense(self.out, self.out_scale)(x)
+
+
+class _Actor(nn.Module):
+    hidden: tuple[int, ...]
+    act_dim: int
+    activation: str
+    log_std_init: float
+    state_dependent_std: bool
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        if self.state_dependent_std:
+            out = _MLP(self.hidden, 2 * self.act_dim, 0.01, self.activation)(obs)
+            mu, log_std = jnp.split(out, 2, axis=-1)
+            return mu, log_std + self.log_std_init
+        mu = _MLP(self.hidden, self.act_dim, 0.01, self.activation)(obs)
+        log_std = self.param("log_std", nn.initializers.constant(self.log_std_init), (self.act_dim,))
+        return mu, jnp.broadcast_to(log_std, mu.shape)
+
+
+@dataclass(frozen=True)
+class ActorCritic:
+    """Diagonal-Gaussian actor and a separate value MLP (baselines' ``value_network='copy'``)."""
+
+    obs_dim: int
+    act_dim: int
+    hidden: tuple[int, ...] = (64, 64)
+    activation: str = "tanh"
+    log_std_init: float = 0.0
+    state_dependent_std: bool = False
+
+    @classmethod
+    def from_config(cls, cfg: PolicyConfig, obs_dim: int, act_dim: int) -> ActorCritic:
+        return cls(obs_dim, act_dim, tuple(cfg.hidden_sizes), cfg.activation, cfg.log_std_init, cfg.state_dependent_std)
+
+    @property
+    def has_log_std_param(self) -> bool:
+        """True when the log-std is a state-independent parameter ``params['actor']['params']['log_std']``."""
+        return not self.state_dependent_std
+
+    def _actor(self) -> _Actor:
+        return _Actor(self.hidden, self.act_dim, self.activation, self.log_std_init, self.state_dependent_std)
+
+    def _critic(self) -> _MLP:
+        return _MLP(self.hidden, 1, 1.0, self.activation)
+
+    def init(self, key: jax.Array) -> Params:
+        ka, kc = jax.random.split(key)
+        dummy = jnp.zeros((1, self.obs_dim), jnp.float32)
+        return {"actor": self._actor().init(ka, dummy), "critic": self._critic().init(kc, dummy)}
+
+    def dist(self, params: Params, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """(mean, log_std) of the policy at ``obs``, each of shape obs.shape[:-1] + (act_dim,)."""
+        return self._actor().apply(params["actor"], obs)
+
+    def value(self, params: Params, obs: jax.Array) -> jax.Array:
+        """V(obs), shape obs.shape[:-1]."""
+        return self._critic().apply(params["critic"], obs)[..., 0]

@@ -1,0 +1,137 @@
+"""The on-policy learner: rollout arrays -> advantages (GAE, time-limit bootstrap) -> update epochs.
+
+One jitted function, :func:`make_update`'s ``update``, does everything between two rollouts: values
+and log-probs of the rollout, the truncation bootstrap, GAE as a reverse ``lax.scan``, and
+``num_epochs`` x ``num_minibatches`` gradient steps (fast or exact) with a per-epoch shuffle as
+nested ``lax.scan``s, then the per-iteration anchor and magnitude updates.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from proxrl.algos.ppo import Batch
+from proxrl.distributions import gaussian_log_prob
+from proxrl.proximity import advance_anchors, advance_magnitudes, proximity_penalty
+from proxrl.updates import STEPS, StepContext
+
+__all__ = ["Rollout", "Learner", "gae", "explained_variance", "make_update"]
+
+
+class Rollout(NamedTuple):
+    """What the environment loop collects, time-major (T, N, ...)."""
+
+    obs: jax.Array  # normalised observations s_t
+    actions: jax.Array  # sampled (unclipped) actions a_t
+    rewards: jax.Array  # scaled rewards r_t
+    dones: jax.Array  # 1.0 where the episode ended at t (terminated or truncated)
+    truncated: jax.Array  # 1.0 where it ended by the time limit only
+    final_obs: jax.Array  # normalised true final observation where truncated, else 0
+    last_obs: jax.Array  # (N, obs_dim): s_T, to bootstrap the last step
+
+
+class Learner(NamedTuple):
+    """Everything the update changes: the whole learner state (checkpointed as is)."""
+
+    params: Any
+    opt_state: Any
+    constraints: tuple
+    key: jax.Array
+    iteration: jax.Array
+
+
+def gae(
+    rewards: jax.Array,
+    values: jax.Array,
+    dones: jax.Array,
+    last_value: jax.Array,
+    gamma: float,
+    lam: float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation over time-major arrays.
+
+    delta_t = r_t + gamma V(s_{t+1}) (1 - done_t) - V(s_t);  A_t = delta_t + gamma lam (1 - done_t) A_{t+1}.
+    Truncation is handled by the caller adding gamma V(final obs) to r_t, so a truncated step is a
+    done step whose reward already carries the bootstrap. Returns (advantages, returns = A + V).
+    """
+    next_values = jnp.concatenate([values[1:], last_value[None]], axis=0)
+    not_done = 1.0 - dones
+    deltas = rewards + gamma * next_values * not_done - values
+
+    def step(carry: jax.Array, x: tuple[jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array]:
+        delta, nd = x
+        carry = delta + gamma * lam * nd * carry
+        return carry, carry
+
+    _, adv = jax.lax.scan(step, jnp.zeros_like(last_value), (deltas, not_done), reverse=True)
+    return adv, adv + values
+
+
+def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
+    """1 - Var[target - pred] / Var[target] (nan when Var[target] = 0)."""
+    var = jnp.var(target)
+    return jnp.where(var == 0, jnp.nan, 1.0 - jnp.var(target - pred) / var)
+
+
+def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda: float) -> Callable:
+    """Build the jitted ``update(learner, rollout) -> (learner, metrics)`` of one iteration."""
+    cfg = ctx.ppo
+    step_fn = STEPS[ctx.constraints[0].cfg.update] if ctx.constraints else STEPS["fast"]
+    model = ctx.model
+
+    def prepare(params: Any, r: Rollout) -> Batch:
+        T, N = r.rewards.shape
+        values = model.value(params, r.obs)
+        rewards = r.rewards + gamma * model.value(params, r.final_obs) * r.truncated
+        last_value = model.value(params, r.last_obs)
+        adv, returns = gae(rewards, values, r.dones, last_value, gamma, gae_lambda)
+        mu, log_std = model.dist(params, r.obs)
+        logp = gaussian_log_prob(mu, log_std, r.actions)
+        flat = lambda x: x.reshape((T * N,) + x.shape[2:])  # noqa: E731
+        return Batch(flat(r.obs), flat(r.actions), flat(logp), flat(values), flat(adv), flat(returns))
+
+    def update(learner: Learner, rollout: Rollout) -> tuple[Learner, dict[str, jax.Array]]:
+        batch = prepare(learner.params, rollout)
+        n = batch.obs.shape[0]
+        mb = n // cfg.num_minibatches
+        key, ek = jax.random.split(learner.key)
+
+        def minibatch(carry: tuple, xs: tuple) -> tuple:
+            params, opt_state, cstates = carry
+            mbatch, k = xs
+            params, opt_state, cstates, m = step_fn(ctx, params, opt_state, cstates, mbatch, k)
+            return (params, opt_state, cstates), m
+
+        def epoch(carry: tuple, k: jax.Array) -> tuple:
+            kp, ks = jax.random.split(k)
+            perm = jax.random.permutation(kp, n)
+            shuffled = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, mb) + x.shape[1:]), batch)
+            return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(ks, cfg.num_minibatches)))
+
+        carry = (learner.params, learner.opt_state, learner.constraints)
+        (params, opt_state, cstates), metrics = jax.lax.scan(epoch, carry, jax.random.split(ek, cfg.num_epochs))
+        metrics = jax.tree.map(jnp.mean, metrics)
+        if ctx.constraints:
+            # per-iteration anchors (and the statistic EMA) see the first minibatch's states
+            _, _, stats = proximity_penalty(ctx.constraints, cstates, model, params, batch.obs[:mb])
+            cstates = advance_anchors(ctx.constraints, cstates, params, stats, "iteration")
+            dists = [metrics[f"proximity/{c.name}/distance"] for c in ctx.constraints]
+            cstates = advance_magnitudes(ctx.constraints, cstates, learner.iteration, num_iterations, dists)
+        metrics["losses/explained_variance"] = explained_variance(batch.values, batch.returns)
+        metrics["charts/learning_rate"] = ctx.schedule(opt_state[2].count - 1)
+        new = Learner(params, opt_state, cstates, key, learner.iteration + 1)
+        return new, metrics
+
+    return jax.jit(update, donate_argnums=(0,))
+
+
+@partial(jax.jit, static_argnums=0)
+def act(model: Any, params: Any, obs: jax.Array, noise: jax.Array) -> jax.Array:
+    """a = mu(s) + sigma(s) * noise: one jitted call per vector step of the rollout."""
+    mu, log_std = model.dist(params, obs)
+    return mu + jnp.exp(log_std) * noise

@@ -1,0 +1,40 @@
+"""Algorithm 2 (fast): one gradient step on L_prox(theta) = L(theta) - k * d(f(theta~), f(theta)).
+
+As a loss to minimise: loss(theta) + k * d(f(theta~), f(theta)), theta~ held fixed. Its gradient is
+eq. (4) of the paper, -grad L + k * grad d * grad f; with Adam it is the paper's
+adaptive-learning-rate version.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import optax
+
+from proxrl.proximity import advance_anchors, proximity_penalty
+from proxrl.updates.common import StepContext
+
+__all__ = ["fast_step", "fast_objective"]
+
+
+def fast_objective(ctx: StepContext, params: Any, cstates: Any, batch: Any) -> tuple[jax.Array, tuple]:
+    """loss(theta) + sum_i k_i d_i(f_i(theta~_i), f_i(theta)), with (metrics, statistics) as aux."""
+    loss, metrics = ctx.loss_fn(params, batch)
+    penalty, pmetrics, stats = proximity_penalty(ctx.constraints, cstates, ctx.model, params, batch.obs)
+    return loss + penalty, (metrics | pmetrics, stats)
+
+
+def fast_step(
+    ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
+) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
+    """theta <- optimizer step along the gradient of the penalised loss; then advance the anchors."""
+    del key
+    (total, (metrics, stats)), grads = jax.value_and_grad(fast_objective, argnums=1, has_aux=True)(
+        ctx, params, cstates, batch
+    )
+    updates, opt_state = ctx.tx.update(grads, opt_state, params)
+    new_params = optax.apply_updates(params, updates)
+    cstates = advance_anchors(ctx.constraints, cstates, new_params, stats, "step")
+    metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.global_norm(grads)}
+    return new_params, opt_state, cstates, metrics
