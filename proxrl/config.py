@@ -204,8 +204,10 @@ class TrainConfig:
 
 
 def _positive(name: str, value: float, integer: bool = False) -> None:
-    if integer and (not isinstance(value, int) or isinstance(value, bool)):
-        raise ConfigError(name, value, "must be a positive integer")
+    if integer:
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ConfigError(name, value, "must be a positive integer")
+        return
     if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
         raise ConfigError(name, value, "must be a finite number > 0")
 
@@ -258,7 +260,8 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
         raise ConfigError(
             f"{prefix}.anchor",
             c.anchor,
-            f"statistic '{c.statistic}' is per state; an EMA of it across batches is meaningless: use 'ema' or 'previous'",
+            f"statistic '{c.statistic}' is per state, an EMA of it across batches is meaningless; "
+            "use 'ema' or 'previous'",
         )
 
 

@@ -43,7 +43,7 @@ def proximal_solve(
         theta, i, _ = carry
         g = grad_pen(theta)
         new = jax.tree.map(lambda t, zz, p, gg: t - step_size * ((t - zz) + p * gg), theta, z, precond, g)
-        change = optax.global_norm(jax.tree.map(jnp.subtract, new, theta))
+        change = optax.tree.norm(jax.tree.map(jnp.subtract, new, theta))
         return new, i + 1, change
 
     def cond(carry: tuple) -> jax.Array:
@@ -77,7 +77,7 @@ def exact_step(
     metrics = metrics | pmetrics
     metrics |= {
         "losses/total": loss + penalty,
-        "losses/grad_norm": optax.global_norm(grads),
+        "losses/grad_norm": optax.tree.norm(grads),
         "proximity/inner_steps": steps.astype(jnp.float32),
         "proximity/inner_change": change,
     }

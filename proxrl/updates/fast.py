@@ -36,5 +36,5 @@ def fast_step(
     updates, opt_state = ctx.tx.update(grads, opt_state, params)
     new_params = optax.apply_updates(params, updates)
     cstates = advance_anchors(ctx.constraints, cstates, new_params, stats, "step")
-    metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.global_norm(grads)}
+    metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.tree.norm(grads)}
     return new_params, opt_state, cstates, metrics

@@ -1,0 +1,67 @@
+"""Config validation: one clear error naming the field, the value and what is allowed."""
+
+import dataclasses
+
+import pytest
+
+from proxrl import ConfigError, ConstraintConfig, PPOConfig, TrainConfig, train
+from proxrl.config import from_dict, to_dict, validate
+
+
+def _cfg(**kw):
+    return TrainConfig(progress=False, **kw)
+
+
+@pytest.mark.parametrize(
+    "cfg, field, fragment",
+    [
+        (_cfg(ppo=PPOConfig(learning_rate=-1e-3)), "ppo.learning_rate", "> 0"),
+        (_cfg(ppo=PPOConfig(num_minibatches=30)), "ppo.num_minibatches", "must divide the batch"),
+        (_cfg(num_envs=0), "num_envs", "positive integer"),
+        (_cfg(ppo=PPOConfig(gamma=1.5)), "ppo.gamma", r"\[0.0, 1.0\]"),
+        (_cfg(total_steps=100), "total_steps", "at least one batch"),
+        (_cfg(proximity=ConstraintConfig(decay=1.0)), "proximity.decay", r"\[0.0, 1.0\)"),
+        (_cfg(proximity=ConstraintConfig(decay=-0.1)), "proximity.decay", r"\[0.0, 1.0\)"),
+        (_cfg(proximity=ConstraintConfig(k=-1.0)), "proximity.k", "must be in"),
+        (_cfg(proximity=ConstraintConfig(statistic="entropi")), "proximity.statistic", "did you mean 'entropy'"),
+        (_cfg(proximity=ConstraintConfig(distance="kl")), "proximity.distance", "needs a distribution statistic"),
+        (_cfg(proximity=ConstraintConfig(statistic="distribution")), "proximity.distance", "use distance 'kl'"),
+        (
+            _cfg(proximity=ConstraintConfig(statistic="mean_action", anchor="ema_statistic")),
+            "proximity.anchor",
+            "per state",
+        ),
+        (
+            _cfg(proximity=ConstraintConfig(exact=dataclasses.replace(ConstraintConfig().exact, max_steps=0))),
+            "proximity.exact.max_steps",
+            "positive integer",
+        ),
+    ],
+)
+def test_bad_values_name_field_value_and_allowed(cfg, field, fragment):
+    with pytest.raises(ConfigError, match=fragment) as e:
+        validate(cfg)
+    assert e.value.field == field
+    msg = str(e.value)
+    assert msg.startswith(f"{field}=") and "\n" not in msg
+
+
+def test_plain_ppo_ignores_the_proximity_fields():
+    validate(_cfg(algo="ppo", proximity=ConstraintConfig(decay=5.0)))
+
+
+def test_unknown_env_suggests_the_closest_id():
+    with pytest.raises(ConfigError, match="did you mean 'Hopper-v5'") as e:
+        train(_cfg(env="Hoper-v5"))
+    assert e.value.field == "env"
+
+
+def test_discrete_action_space_is_refused_clearly():
+    with pytest.raises(ConfigError, match="Discrete action space") as e:
+        train(_cfg(env="CartPole-v1", algo="ppo", num_envs=1, ppo=PPOConfig(num_steps=64, num_minibatches=4)))
+    assert e.value.field == "env"
+
+
+def test_config_round_trips_through_dict():
+    cfg = _cfg(extra_constraints=(ConstraintConfig(statistic="mean_action", k=0.1),))
+    assert from_dict(to_dict(cfg)) == cfg

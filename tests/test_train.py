@@ -1,0 +1,123 @@
+"""End-to-end: learning, determinism, run directory, CLI, checkpoints."""
+
+import csv
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from proxrl import ConstraintConfig, PPOConfig, train
+from proxrl.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+from proxrl.cli import main
+from proxrl.train import load_run
+
+TIME_COLUMNS = {"sps", "time", "charts/sps", "charts/time"}
+
+
+def _strip_time(rows):
+    return [{k: v for k, v in r.items() if k not in TIME_COLUMNS} for r in rows]
+
+
+def _learning_config(small, algo, **kw):
+    base = dict(algo=algo, total_steps=24_576, num_envs=4, ppo=PPOConfig(num_steps=256, num_minibatches=8))
+    return small(**(base | kw))
+
+
+def _final_return(result):
+    rets = [m["charts/episodic_return"] for m in result.metrics[-6:]]
+    rets = [r for r in rets if r == r]
+    assert rets, "no episode finished in the last iterations"
+    return float(np.mean(rets))
+
+
+@pytest.mark.slow
+def test_ppo_learns_inverted_pendulum(small):
+    result = train(_learning_config(small, "ppo"))
+    first = result.metrics[0]["charts/episodic_return"]
+    assert first < 30  # a random policy balances for a few steps
+    assert _final_return(result) > 500
+
+
+@pytest.mark.slow
+def test_pc_ppo_learns_and_large_k_keeps_entropy(small):
+    pc = train(_learning_config(small, "pc-ppo"))
+    assert _final_return(pc) > 500
+    ppo = train(_learning_config(small, "ppo", total_steps=8192))
+    strong = train(_learning_config(small, "pc-ppo", total_steps=8192, proximity=ConstraintConfig(k=10.0)))
+    h0 = ppo.metrics[0]["losses/entropy"]
+    drift_ppo = abs(ppo.metrics[-1]["losses/entropy"] - h0)
+    drift_pc = abs(strong.metrics[-1]["losses/entropy"] - h0)
+    assert drift_pc < 0.5 * drift_ppo, (drift_pc, drift_ppo)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "pc-ppo"])
+def test_same_seed_same_numbers_different_seed_differs(small, algo):
+    a = train(small(algo=algo))
+    b = train(small(algo=algo))
+    c = train(small(algo=algo, seed=1))
+    assert _strip_time(a.metrics) == _strip_time(b.metrics)
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    assert _strip_time(a.metrics) != _strip_time(c.metrics)
+
+
+def test_exact_update_trains(small):
+    r = train(small(algo="pc-ppo", proximity=ConstraintConfig(update="exact", k=1.0)))
+    assert r.metrics[-1]["proximity/inner_steps"] >= 1
+    assert np.isfinite(r.metrics[-1]["losses/total"])
+
+
+def test_cli_train_writes_run_dir_and_eval_reads_it(tmp_path, capsys):
+    run = tmp_path / "run"
+    argv = ["train", "--env", "InvertedPendulum-v5", "--algo", "pc-ppo", "--total-steps", "1024", "--num-envs", "2"]
+    argv += ["--ppo.num-steps", "256", "--ppo.num-minibatches", "4", "--ppo.num-epochs", "2"]
+    argv += ["--run-dir", str(run), "--no-progress", "--checkpoint-every", "1", "--keep-checkpoints", "2"]
+    assert main(argv) == 0
+    assert "done: 1024 steps" in capsys.readouterr().out
+    meta = json.loads((run / "config.json").read_text())
+    assert meta["config"]["env"] == "InvertedPendulum-v5" and "jax" in meta["versions"]
+    with open(run / "metrics.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["global_step"]) for r in rows] == [512, 1024]
+    for col in [
+        "episodic_return",
+        "episodic_length",
+        "entropy",
+        "log_std",
+        "approx_kl",
+        "clipfrac",
+        "policy_loss",
+        "value_loss",
+        "learning_rate",
+        "explained_variance",
+        "sps",
+        "proximity/entropy/k",
+    ]:
+        assert col in rows[0], col
+    assert list((run / "tb").glob("events.out.tfevents.*"))
+    ckpts = sorted(p.name for p in (run / "checkpoints").iterdir())
+    assert ckpts == ["ckpt_00000001.msgpack", "ckpt_00000002.msgpack"]
+    assert main(["eval", str(run), "--episodes", "2"]) == 0
+    assert "2 episodes: return" in capsys.readouterr().out
+
+
+def test_checkpoint_restores_parameters_and_normaliser(tmp_path, small):
+    result = train(small(run_dir=str(tmp_path / "r")))
+    cfg, model, learner, normalizer, meta = load_run(tmp_path / "r")
+    assert cfg == result.config and meta["iteration"] == 2
+    for x, y in zip(jax.tree.leaves(result.learner), jax.tree.leaves(learner), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    np.testing.assert_array_equal(normalizer.obs_rms.mean, result.normalizer.obs_rms.mean)
+
+
+def test_truncated_or_foreign_checkpoint_is_rejected(tmp_path, small):
+    train(small(run_dir=str(tmp_path / "r")))
+    path = latest_checkpoint(tmp_path / "r" / "checkpoints")
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(CheckpointError, match="truncated or corrupted"):
+        load_checkpoint(path)
+    path.write_bytes(b"\x81\xa6format\xa3bad")
+    with pytest.raises(CheckpointError, match="not a proxrl checkpoint"):
+        load_checkpoint(path)
