@@ -1,0 +1,150 @@
+"""proxrl training throughput: ``proxrl.train.train(TrainConfig(...))`` for N steps.
+
+    .venv/bin/python bench/proxrl_run.py --algo ppo --num-envs 8 --num-steps 256 --steps 40960
+    .venv/bin/python bench/proxrl_run.py --algo pc-ppo --update exact
+
+Progress bar off, no run_dir (nothing written, no TensorBoard, no checkpoints), proxrl's defaults
+otherwise (32 minibatches, so 64 samples each at a batch of 2048; 10 epochs; obs and reward
+normalisation on). Per-iteration timestamps come from ``train``'s ``callback(iteration, row)``
+(``row['charts/time']``, seconds since the training loop started). The first iteration includes
+the XLA compilation of the policy and of the update, so steps/s is reported both without it
+("steady") and with it ("incl. compile").
+
+The update's share is measured by wrapping the jitted update that ``proxrl.train`` builds
+(``proxrl.train.make_update`` is patched in this process only, to time each call to completion);
+rollout = iteration time - update time. Prints one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+T_PROCESS = time.perf_counter()
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _common import emit, loadavg, peak_rss_mib  # noqa: E402
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="Hopper-v5")
+    p.add_argument("--algo", choices=("ppo", "pc-ppo"), default="ppo")
+    p.add_argument("--update", choices=("fast", "exact"), default="fast", help="PC-PPO update (ignored for ppo)")
+    p.add_argument("--num-envs", type=int, default=8)
+    p.add_argument("--num-steps", type=int, default=256, help="steps per env per rollout")
+    p.add_argument("--steps", type=int, default=40960, help="total env steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-phases", action="store_true", help="do not time the update separately")
+    args = p.parse_args()
+
+    load_before = loadavg()
+    import gymnasium
+    import jax
+    import mujoco
+
+    import importlib
+
+    import proxrl
+
+    # proxrl/__init__ re-exports the function ``train``, which shadows the submodule attribute
+    ptrain = importlib.import_module("proxrl.train")
+    from proxrl.config import ConstraintConfig, PPOConfig, TrainConfig
+
+    update_times: list[float] = []
+    if not args.no_phases:
+        make_update = ptrain.make_update
+
+        def timed_make_update(*a, **k):
+            update = make_update(*a, **k)
+
+            def timed(learner, rollout):
+                t = time.perf_counter()
+                out = jax.block_until_ready(update(learner, rollout))
+                update_times.append(time.perf_counter() - t)
+                return out
+
+            return timed
+
+        ptrain.make_update = timed_make_update
+
+    cfg = TrainConfig(
+        env=args.env,
+        algo=args.algo,
+        seed=args.seed,
+        total_steps=args.steps,
+        num_envs=args.num_envs,
+        run_dir=None,
+        progress=False,
+        tensorboard=False,
+        ppo=PPOConfig(num_steps=args.num_steps),
+        proximity=ConstraintConfig(update=args.update),
+    )
+    t_imports = time.perf_counter() - T_PROCESS
+    times: list[float] = []  # row['charts/time'] at the end of each iteration
+    walls: list[float] = []  # perf_counter at the callback
+
+    def callback(iteration: int, row: dict[str, float]) -> None:
+        times.append(float(row["charts/time"]))
+        walls.append(time.perf_counter())
+
+    t0 = time.perf_counter()
+    ptrain.train(cfg, callback=callback)
+    t1 = time.perf_counter()
+
+    batch = cfg.batch_size
+    n_iter = len(times)
+    steps = n_iter * batch
+    iter_s = [times[0]] + [b - a for a, b in zip(times, times[1:], strict=False)]
+    steady_iter = statistics.median(iter_s[1:]) if n_iter > 1 else float("nan")
+    steady_wall = times[-1] - times[0]
+    setup_s = (walls[0] - t0) - times[0]  # train() call to loop start: env creation, init, reset
+    rec = {
+        "contender": (
+            f"proxrl {'PPO' if args.algo == 'ppo' else 'PC-PPO ' + args.update} {args.num_envs}x{args.num_steps}"
+        ),
+        "kind": "proxrl",
+        "env": args.env,
+        "algo": args.algo,
+        "update": args.update if args.algo == "pc-ppo" else None,
+        "num_envs": args.num_envs,
+        "num_steps": args.num_steps,
+        "iterations": n_iter,
+        "steps": steps,
+        "sps": (steps - batch) / steady_wall if n_iter > 1 else float("nan"),
+        "sps_incl_compile": steps / times[-1],
+        "wall_s": times[-1],
+        "train_call_s": t1 - t0,
+        "first_iter_s": times[0],
+        "steady_iter_s": steady_iter,
+        "compile_s": times[0] - steady_iter,
+        "setup_s": setup_s,
+        "import_s": t_imports,
+        "process_s": t1 - T_PROCESS,
+        "peak_rss_mib": peak_rss_mib(),
+        "loadavg_before": load_before,
+        "versions": {
+            "proxrl": proxrl.__version__,
+            "jax": jax.__version__,
+            "gymnasium": gymnasium.__version__,
+            "mujoco": mujoco.__version__,
+        },
+    }
+    if update_times and len(update_times) == n_iter:
+        rollout = [it - up for it, up in zip(iter_s, update_times, strict=True)]
+        rec |= {
+            "first_update_s": update_times[0],
+            "first_rollout_s": rollout[0],
+            "steady_update_s": statistics.median(update_times[1:]) if n_iter > 1 else float("nan"),
+            "steady_rollout_s": statistics.median(rollout[1:]) if n_iter > 1 else float("nan"),
+            # shares of the steady-state (post-first-iteration) time
+            "update_s": sum(update_times[1:]),
+            "rollout_s": sum(rollout[1:]),
+        }
+    emit(rec)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,140 @@
+"""Learning quality of proxrl PPO (and PC-PPO) on Hopper-v5: several seeds, two batch shapes.
+
+    .venv/bin/python experiments/ppo_hopper.py --seeds 5 --total-steps 1000000 --workers 2
+
+Each run is ``proxrl train`` in its own process (``--workers`` at a time); finished runs are skipped,
+so the script can be killed and restarted. Writes under ``--out``: one CSV per run, summary.csv,
+curves.png and REPORT.md (final return = mean episodic return over the last 100k steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from proxrl.analysis import binned_curve, bootstrap_ci, final_return, iqm, read_metrics
+
+VARIANTS = {
+    "ppo_8x256": ["--algo", "ppo", "--num-envs", "8", "--ppo.num-steps", "256"],
+    "ppo_1x2048": ["--algo", "ppo", "--num-envs", "1", "--ppo.num-steps", "2048"],
+    "pc-ppo_8x256": ["--algo", "pc-ppo", "--num-envs", "8", "--ppo.num-steps", "256"],
+}
+
+
+def run_one(name: str, seed: int, args: argparse.Namespace) -> str:
+    out_csv = Path(args.out) / f"{name}_seed{seed}.csv"
+    if out_csv.exists():
+        return f"{out_csv.name}: done before"
+    run_dir = Path(args.runs) / f"{name}_seed{seed}"
+    shutil.rmtree(run_dir, ignore_errors=True)
+    cmd = [sys.executable, "-m", "proxrl.cli", "train", "--env", args.env, "--seed", str(seed)]
+    cmd += ["--total-steps", str(args.total_steps), "--run-dir", str(run_dir), "--no-progress", "--no-tensorboard"]
+    cmd += VARIANTS[name]
+    t = time.time()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    shutil.copy(run_dir / "metrics.csv", out_csv)
+    return f"{out_csv.name}: {time.time() - t:.0f} s"
+
+
+def summarize(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(args.out)
+    edges = np.arange(0, args.total_steps + 1, 50_000)
+    rows, lines = [], []
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name in VARIANTS:
+        finals, curves = [], []
+        for seed in range(args.seeds):
+            p = out / f"{name}_seed{seed}.csv"
+            if not p.exists():
+                continue
+            m = read_metrics(p)
+            finals.append(final_return(m["global_step"], m["episodic_return"]))
+            curves.append(binned_curve(m["global_step"], m["episodic_return"], edges))
+        if not finals:
+            continue
+        finals = np.array(finals)
+        lo, hi = bootstrap_ci(finals) if len(finals) > 1 else (np.nan, np.nan)
+        rows.append(
+            (name, len(finals), finals.mean(), lo, hi, iqm(finals), finals.std(ddof=1) if len(finals) > 1 else 0)
+        )
+        lines.append(
+            f"| {name} | {len(finals)} | {finals.mean():.0f} | [{lo:.0f}, {hi:.0f}] | {iqm(finals):.0f} | "
+            + ", ".join(f"{v:.0f}" for v in finals)
+            + " |"
+        )
+        c = np.array(curves)
+        mid = (edges[:-1] + edges[1:]) / 2
+        mean = np.nanmean(c, axis=0)
+        ax.plot(mid, mean, label=f"{name} (n={len(finals)})")
+        if len(c) > 1:
+            boot = [bootstrap_ci(c[:, j][np.isfinite(c[:, j])], n_boot=2000) for j in range(c.shape[1])]
+            ax.fill_between(mid, [b[0] for b in boot], [b[1] for b in boot], alpha=0.2)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel("episodic return")
+    ax.set_title(f"proxrl on {args.env}: mean over seeds, 95% bootstrap CI")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "curves.png", dpi=120)
+    with open(out / "summary.csv", "w") as fh:
+        fh.write("variant,seeds,final_mean,ci95_lo,ci95_hi,final_iqm,final_std\n")
+        for r in rows:
+            fh.write(",".join(str(v) if isinstance(v, (str, int)) else f"{v:.2f}" for v in r) + "\n")
+    import jax
+
+    import proxrl
+
+    report = [
+        f"# proxrl PPO / PC-PPO on {args.env}, {args.total_steps:,} steps",
+        "",
+        f"Command: `.venv/bin/python experiments/ppo_hopper.py --seeds {args.seeds} --total-steps {args.total_steps}"
+        f" --workers {args.workers}`",
+        f"Machine: {os.cpu_count()} cores, {platform.platform()}; proxrl {proxrl.__version__}, jax {jax.__version__}.",
+        "Final return = mean episodic return over the last 100k steps of each run; mean over seeds with a 95% "
+        "percentile-bootstrap CI; IQM = interquartile mean.",
+        "",
+        "| variant | seeds | final return (mean) | 95% CI | IQM | per seed |",
+        "|---|---|---|---|---|---|",
+        *lines,
+        "",
+        "![curves](curves.png)",
+    ]
+    (out / "REPORT.md").write_text("\n".join(report) + "\n")
+    print("\n".join(report))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--env", default="Hopper-v5")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--total-steps", type=int, default=1_000_000)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS))
+    ap.add_argument("--out", default="results/ppo_hopper")
+    ap.add_argument("--runs", default="runs/ppo_hopper")
+    ap.add_argument("--summary-only", action="store_true")
+    args = ap.parse_args()
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    if not args.summary_only:
+        jobs = [(n, s) for s in range(args.seeds) for n in args.variants]
+        with ThreadPoolExecutor(args.workers) as pool:
+            for msg in pool.map(lambda j: run_one(j[0], j[1], args), jobs):
+                print(msg, flush=True)
+    summarize(args)
+
+
+if __name__ == "__main__":
+    main()

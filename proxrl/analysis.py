@@ -1,0 +1,55 @@
+"""Aggregating runs: binned learning curves, final returns, bootstrap confidence intervals."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["read_metrics", "binned_curve", "final_return", "bootstrap_ci", "iqm"]
+
+
+def read_metrics(path: Path | str) -> dict[str, np.ndarray]:
+    """metrics.csv as a dict of float columns."""
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        return {}
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]}
+
+
+def binned_curve(steps: np.ndarray, values: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Mean of ``values`` (NaNs ignored) in each bin [edges[i], edges[i+1]) of ``steps``."""
+    out = np.full(len(edges) - 1, np.nan)
+    for i in range(len(edges) - 1):
+        m = (steps >= edges[i]) & (steps < edges[i + 1]) & np.isfinite(values)
+        if m.any():
+            out[i] = values[m].mean()
+    return out
+
+
+def final_return(steps: np.ndarray, returns: np.ndarray, window: int = 100_000) -> float:
+    """Mean episodic return over the last ``window`` environment steps of a run."""
+    m = (steps > steps.max() - window) & np.isfinite(returns)
+    return float(returns[m].mean()) if m.any() else float("nan")
+
+
+def iqm(x: np.ndarray) -> float:
+    """Interquartile mean: the mean of the middle 50% of the values."""
+    x = np.sort(np.asarray(x, float))
+    n = len(x)
+    lo, hi = int(np.floor(0.25 * n)), int(np.ceil(0.75 * n))
+    return float(x[lo:hi].mean()) if hi > lo else float(x.mean())
+
+
+def bootstrap_ci(
+    x: np.ndarray, stat=np.mean, level: float = 0.95, n_boot: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap confidence interval of ``stat`` over the samples ``x``."""
+    x = np.asarray(x, float)
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(x), size=(n_boot, len(x)))
+    stats = np.array([stat(x[i]) for i in idx])
+    a = (1.0 - level) / 2.0
+    return float(np.quantile(stats, a)), float(np.quantile(stats, 1.0 - a))
