@@ -45,7 +45,13 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def save_checkpoint(
-    directory: Path, iteration: int, learner: Any, normalizer: dict[str, np.ndarray], meta: dict[str, Any], keep: int
+    directory: Path,
+    iteration: int,
+    learner: Any,
+    normalizer: dict[str, np.ndarray],
+    meta: dict[str, Any],
+    keep: int,
+    loop: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``ckpt_<iteration>.msgpack`` in ``directory`` and keep only the ``keep`` latest."""
     directory = Path(directory)
@@ -56,6 +62,7 @@ def save_checkpoint(
         "meta": json.dumps(meta),
         "learner": fser.to_state_dict(jax.device_get(learner)),
         "normalizer": {k: np.asarray(v) for k, v in normalizer.items()},
+        "loop": {k: np.asarray(v) for k, v in (loop or {}).items()},
     }
     path = directory / f"ckpt_{iteration:08d}.msgpack"
     atomic_write_bytes(path, fser.msgpack_serialize(payload))
@@ -90,7 +97,10 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         meta = json.loads(payload["meta"])
     except (KeyError, TypeError, json.JSONDecodeError) as e:
         raise CheckpointError(f"{path} has unreadable metadata ({e})") from None
-    return {"meta": meta, "learner": payload.get("learner"), "normalizer": payload.get("normalizer")}
+    for key in ("learner", "normalizer", "loop"):
+        if not isinstance(payload.get(key), dict):
+            raise CheckpointError(f"{path} has no {key!r} section")
+    return {"meta": meta, "learner": payload["learner"], "normalizer": payload["normalizer"], "loop": payload["loop"]}
 
 
 def restore_learner(template: Any, state: Any, path: Path | str = "checkpoint") -> Any:

@@ -1,4 +1,4 @@
-"""Command line: ``proxrl train`` and ``proxrl eval`` (tyro; every field is documented in --help)."""
+"""Command line: ``proxrl train``, ``proxrl resume`` and ``proxrl eval`` (tyro; every field is documented in --help)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ from typing import Annotated
 
 import tyro
 
+from proxrl.checkpoint import CheckpointError
 from proxrl.config import ConfigError, TrainConfig
 
-__all__ = ["main", "EvalArgs"]
+__all__ = ["main", "EvalArgs", "ResumeArgs"]
 
 
 @dataclass
@@ -28,10 +29,19 @@ class EvalArgs:
     """Write an MP4 of the first episode to RUN_DIR/videos (needs MuJoCo rendering and moviepy)."""
 
 
-def _train(cfg: TrainConfig) -> int:
-    from proxrl.train import train
+@dataclass
+class ResumeArgs:
+    """Continue a run from its latest checkpoint (bit-identical for MuJoCo and classic-control envs)."""
 
-    result = train(cfg)
+    run_dir: Annotated[str, tyro.conf.Positional]
+    """Run directory written by ``proxrl train``."""
+
+
+def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
+    from proxrl.train import resume, train
+
+    result = resume(resume_dir) if resume_dir else train(cfg)
+    cfg = result.config
     last = result.metrics[-1] if result.metrics else {}
     rets = [
         m["charts/episodic_return"]
@@ -39,6 +49,9 @@ def _train(cfg: TrainConfig) -> int:
         if m["charts/episodic_return"] == m["charts/episodic_return"]
     ]
     mean_ret = sum(rets) / len(rets) if rets else float("nan")
+    if result.interrupted:
+        print(f"interrupted at {last.get('global_step', 0)} steps; checkpoint written: proxrl resume {cfg.run_dir}")
+        return 130
     print(
         f"done: {last.get('global_step', 0)} steps, {last.get('charts/sps', 0):.0f} steps/s, "
         f"mean episodic return (last 10 iterations) {mean_ret:.1f}"
@@ -62,7 +75,7 @@ def _eval(args: EvalArgs) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"train": TrainConfig, "eval": EvalArgs},
+        {"train": TrainConfig, "resume": ResumeArgs, "eval": EvalArgs},
         args=argv,
         prog="proxrl",
         description="proxrl: proximity-constrained reinforcement learning",
@@ -70,8 +83,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if isinstance(cmd, TrainConfig):
             return _train(cmd)
+        if isinstance(cmd, ResumeArgs):
+            return _train(TrainConfig(), cmd.run_dir)
         return _eval(cmd)
-    except ConfigError as e:
+    except (ConfigError, CheckpointError) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)
         return 2
 

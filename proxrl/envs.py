@@ -154,12 +154,12 @@ class Normalizer:
         }
 
     def load_state_dict(self, d: dict[str, np.ndarray]) -> None:
-        self.obs_rms.mean = np.asarray(d["obs_mean"], np.float64)
-        self.obs_rms.var = np.asarray(d["obs_var"], np.float64)
+        self.obs_rms.mean = np.array(d["obs_mean"], np.float64)
+        self.obs_rms.var = np.array(d["obs_var"], np.float64)
         self.obs_rms.count = float(d["obs_count"])
-        self.ret_rms.mean = np.asarray(d["ret_mean"], np.float64)
-        self.ret_rms.var = np.asarray(d["ret_var"], np.float64)
+        self.ret_rms.mean = np.array(d["ret_mean"], np.float64)
+        self.ret_rms.var = np.array(d["ret_var"], np.float64)
         self.ret_rms.count = float(d["ret_count"])
-        returns = np.asarray(d["returns"], np.float64)
+        returns = np.array(d["returns"], np.float64)
         if returns.shape == self.returns.shape:
             self.returns = returns

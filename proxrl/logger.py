@@ -7,7 +7,10 @@ import math
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RunLogger", "csv_name"]
+__all__ = ["RunLogger", "csv_name", "metric_key"]
+
+CHART_KEYS = frozenset({"episodic_return", "episodic_length", "episodes", "sps", "time", "learning_rate", "log_std"})
+PLAIN_KEYS = frozenset({"global_step", "iteration"})
 
 
 def csv_name(key: str) -> str:
@@ -18,10 +21,17 @@ def csv_name(key: str) -> str:
     return key
 
 
+def metric_key(column: str) -> str:
+    """The inverse of :func:`csv_name`: a metrics.csv column back to its namespaced key."""
+    if "/" in column or column in PLAIN_KEYS:
+        return column
+    return ("charts/" if column in CHART_KEYS else "losses/") + column
+
+
 class RunLogger:
     """Appends one row per iteration to ``metrics.csv`` and writes scalars to TensorBoard."""
 
-    def __init__(self, run_dir: Path, tensorboard: bool = True) -> None:
+    def __init__(self, run_dir: Path, tensorboard: bool = True, purge_step: int | None = None) -> None:
         self.path = Path(run_dir) / "metrics.csv"
         self.columns: list[str] | None = None
         if self.path.exists() and self.path.stat().st_size > 0:
@@ -33,7 +43,7 @@ class RunLogger:
         if tensorboard:
             from tensorboardX import SummaryWriter
 
-            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), flush_secs=30)
+            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), flush_secs=30, purge_step=purge_step)
 
     def log(self, step: int, metrics: dict[str, Any]) -> None:
         row = {"global_step": step} | {csv_name(k): v for k, v in metrics.items()}

@@ -6,10 +6,15 @@ running normalisation) with one jitted update per iteration (:func:`proxrl.onpol
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import io
 import json
 import math
+import signal
+import threading
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,17 +27,25 @@ import numpy as np
 
 from proxrl import __version__
 from proxrl.algos.ppo import ppo_loss
-from proxrl.checkpoint import latest_checkpoint, load_checkpoint, restore_learner, save_checkpoint
-from proxrl.config import TrainConfig, to_dict, validate
+from proxrl.checkpoint import (
+    CheckpointError,
+    atomic_write_bytes,
+    latest_checkpoint,
+    load_checkpoint,
+    restore_learner,
+    save_checkpoint,
+)
+from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import EnvError, Normalizer, make_vec_env
-from proxrl.logger import RunLogger
+from proxrl.envstate import get_env_states, set_env_states
+from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner, Rollout, act, make_update
 from proxrl.proximity import build_constraints, init_constraint_states
 from proxrl.updates import StepContext, make_optimizer
 from proxrl.updates.common import learning_rate_schedule
 
-__all__ = ["train", "Result", "ModelError", "build_learner", "configure_jax"]
+__all__ = ["train", "resume", "Result", "ModelError", "build_learner", "configure_jax", "load_run"]
 
 
 class ModelError(FloatingPointError):
@@ -54,6 +67,7 @@ class Result:
     normalizer: Normalizer
     metrics: list[dict[str, float]] = field(default_factory=list)
     run_dir: Path | None = None
+    interrupted: bool = False
 
     @property
     def params(self) -> Any:
@@ -88,23 +102,77 @@ def _versions() -> dict[str, str]:
     return {"proxrl": __version__, "jax": jax.__version__, "gymnasium": gymnasium.__version__}
 
 
-def train(cfg: TrainConfig, callback: Callable[[int, dict[str, float]], None] | None = None) -> Result:
+def train(
+    cfg: TrainConfig,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+    resume: bool = False,
+) -> Result:
     """Train ``cfg.algo`` on ``cfg.env``; returns the final learner state and per-iteration metrics.
 
     With ``cfg.run_dir`` set, writes ``config.json``, ``metrics.csv``, TensorBoard events under
-    ``tb/`` and checkpoints under ``checkpoints/``. ``callback(iteration, metrics)`` runs after
-    every iteration.
+    ``tb/`` and checkpoints under ``checkpoints/``; ``resume=True`` continues the run in
+    ``cfg.run_dir`` exactly from its latest checkpoint. ``callback(iteration, metrics)`` runs after
+    every iteration. SIGINT/SIGTERM stop the run after the current iteration with a final
+    checkpoint (``Result.interrupted``).
     """
     validate(cfg)
+    run_dir = Path(cfg.run_dir) if cfg.run_dir else None
+    if resume and run_dir is None:
+        raise ConfigError("run_dir", None, "resume needs the run directory of the run to continue")
+    if not resume and run_dir is not None and _holds_run(run_dir):
+        raise ConfigError(
+            "run_dir",
+            str(run_dir),
+            "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
+        )
     configure_jax()
     envs = make_vec_env(cfg.env, cfg.num_envs)
     try:
-        return _train(cfg, envs, callback)
+        with _StopOnSignal() as stop:
+            return _train(cfg, envs, callback, resume, stop)
     finally:
         envs.close()
 
 
-def _train(cfg: TrainConfig, envs: Any, callback: Callable | None) -> Result:
+def resume(run_dir: Path | str, callback: Callable[[int, dict[str, float]], None] | None = None) -> Result:
+    """Continue the run in ``run_dir`` from its latest checkpoint, bit-identically where envs allow."""
+    path = latest_checkpoint(Path(run_dir) / "checkpoints")
+    if path is None:
+        raise CheckpointError(f"no checkpoint found in {Path(run_dir) / 'checkpoints'}")
+    cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+    cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
+    return train(cfg, callback, resume=True)
+
+
+def _holds_run(run_dir: Path) -> bool:
+    metrics = run_dir / "metrics.csv"
+    return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
+
+
+class _StopOnSignal:
+    """SIGINT/SIGTERM set a flag the loop checks after each iteration (a second SIGINT aborts)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: dict[int, Any] = {}
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     obs_dim, act_dim = int(obs_space.shape[0]), int(act_space.shape[0])
     model, ctx, learner = build_learner(cfg, obs_dim, act_dim)
@@ -114,13 +182,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None) -> Result:
         obs_dim, N, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
     )
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
-    logger = None
     meta = {"config": to_dict(cfg), "versions": _versions(), "obs_space": str(obs_space), "act_space": str(act_space)}
-    if run_dir is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.json").write_text(json.dumps(meta, indent=2) + "\n")
-        logger = RunLogger(run_dir, cfg.tensorboard)
-
     rollout_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
     low, high = act_space.low.astype(np.float32), act_space.high.astype(np.float32)
     obs_buf = np.zeros((T, N, obs_dim), np.float32)
@@ -130,17 +192,61 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None) -> Result:
     trunc_buf = np.zeros((T, N), np.float32)
     final_buf = np.zeros((T, N, obs_dim), np.float32)
     ep_ret, ep_len = np.zeros(N), np.zeros(N, np.int64)
-    recent = deque(maxlen=20)
+    recent: deque[float] = deque(maxlen=20)
+    history: list[dict[str, float]] = []
+    global_step, start_iteration, elapsed_before = 0, 0, 0.0
 
     raw, _ = envs.reset(seed=cfg.seed)
     _check_finite_obs(raw, 0)
     obs = normalizer.obs(raw)
-    history: list[dict[str, float]] = []
-    global_step = 0
-    start = time.perf_counter()
-    progress = _Progress(cfg.total_steps, cfg.progress)
+    if resume:
+        path = latest_checkpoint(run_dir / "checkpoints")
+        if path is None:
+            raise CheckpointError(f"no checkpoint found in {run_dir / 'checkpoints'}")
+        ck = load_checkpoint(path)
+        _check_spaces_match(path, ck["meta"], meta)
+        learner = restore_learner(learner, ck["learner"], path)
+        normalizer.load_state_dict(ck["normalizer"])
+        loop = ck["loop"]
+        global_step, start_iteration = int(loop["global_step"]), int(loop["iteration"])
+        elapsed_before = float(loop["elapsed"])
+        if ck["meta"].get("env_states") is not None:
+            set_env_states(envs, ck["meta"]["env_states"])
+            obs = np.array(loop["obs"], np.float32)
+            ep_ret, ep_len = np.array(loop["ep_ret"], np.float64), np.array(loop["ep_len"], np.int64)
+        else:
+            warnings.warn(
+                f"the state of {cfg.env} could not be captured: resumed training starts from reset environments "
+                "and will not be bit-identical to an uninterrupted run",
+                stacklevel=3,
+            )
+            obs = normalizer.apply_obs(raw)
+        history = truncate_metrics(run_dir / "metrics.csv", start_iteration)
+    logger = None
+    if run_dir is not None:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            atomic_write_bytes(run_dir / "config.json", (json.dumps(meta, indent=2) + "\n").encode())
+        logger = RunLogger(run_dir, cfg.tensorboard, purge_step=global_step + 1 if resume else None)
+
+    def checkpoint(iteration: int) -> None:
+        loop = {"obs": obs, "ep_ret": ep_ret, "ep_len": ep_len, "global_step": np.asarray(global_step)}
+        loop |= {"iteration": np.asarray(iteration), "elapsed": np.asarray(time.perf_counter() - start)}
+        save_checkpoint(
+            run_dir / "checkpoints",
+            iteration,
+            learner,
+            normalizer.state_dict(),
+            meta | {"global_step": global_step, "iteration": iteration, "env_states": get_env_states(envs)},
+            cfg.keep_checkpoints,
+            loop,
+        )
+
+    start = time.perf_counter() - elapsed_before
+    progress = _Progress(cfg.total_steps, cfg.progress, global_step)
+    interrupted = False
     try:
-        for it in range(cfg.num_iterations):
+        for it in range(start_iteration, cfg.num_iterations):
             noise = np.asarray(jax.random.normal(jax.random.fold_in(rollout_key, it), (T, N, act_dim)))
             params = learner.params
             final_buf.fill(0.0)
@@ -171,7 +277,10 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None) -> Result:
             learner, metrics = update(learner, rollout)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             if not math.isfinite(metrics["losses/total"]):
-                raise ModelError(f"the model produced a non-finite loss at iteration {it}: {metrics['losses/total']}")
+                raise ModelError(
+                    f"the model produced a non-finite loss at iteration {it + 1}: {metrics['losses/total']} "
+                    "(the last checkpoint on disk is the last good state)"
+                )
             recent.extend(ep_returns)
             elapsed = time.perf_counter() - start
             row = {
@@ -184,26 +293,49 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None) -> Result:
                 "charts/time": elapsed,
             }
             history.append({"global_step": global_step} | row)
+            last = it + 1 == cfg.num_iterations
             if logger is not None:
                 logger.log(global_step, row)
-                last = it + 1 == cfg.num_iterations
-                if last or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0):
-                    save_checkpoint(
-                        run_dir / "checkpoints",
-                        it + 1,
-                        learner,
-                        normalizer.state_dict(),
-                        meta | {"global_step": global_step, "iteration": it + 1},
-                        cfg.keep_checkpoints,
-                    )
+                if last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0):
+                    checkpoint(it + 1)
             progress.update(global_step, row["charts/sps"], float(np.mean(recent)) if recent else math.nan)
             if callback is not None:
                 callback(it, row)
+            if stop.requested and not last:
+                interrupted = True
+                break
     finally:
         progress.close()
         if logger is not None:
             logger.close()
-    return Result(cfg, model, learner, normalizer, history, run_dir)
+    return Result(cfg, model, learner, normalizer, history, run_dir, interrupted)
+
+
+def _check_spaces_match(path: Path, saved: dict[str, Any], now: dict[str, Any]) -> None:
+    if (saved["obs_space"], saved["act_space"]) != (now["obs_space"], now["act_space"]):
+        raise CheckpointError(
+            f"{path} was written for observation space {saved['obs_space']} and action space {saved['act_space']}, "
+            f"but the environment has {now['obs_space']} and {now['act_space']}"
+        )
+
+
+def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
+    """Drop rows of ``metrics.csv`` after ``iteration`` (written after the last checkpoint); return the rest."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+        fh.seek(0)
+        header = next(csv.reader(fh), None)
+    kept = [r for r in rows if r.get("iteration") not in (None, "") and int(r["iteration"]) <= iteration]
+    if header is not None:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(header)
+        for r in kept:
+            w.writerow([r[c] for c in header])
+        atomic_write_bytes(path, buf.getvalue().encode())
+    return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
 
 
 def _check_finite_obs(obs: np.ndarray, step: int) -> None:
@@ -222,7 +354,7 @@ def _check_finite_step(obs: np.ndarray, reward: np.ndarray, step: int) -> None:
 class _Progress:
     """A rich progress bar: steps, SPS and the recent mean return (no-op when disabled)."""
 
-    def __init__(self, total: int, enabled: bool) -> None:
+    def __init__(self, total: int, enabled: bool, completed: int = 0) -> None:
         self._p = None
         if not enabled:
             return
@@ -235,7 +367,7 @@ class _Progress:
             TextColumn("{task.fields[sps]:>6.0f} sps  return {task.fields[ret]:>8.1f}"),
             TimeRemainingColumn(),
         )
-        self._task = self._p.add_task("train", total=total, sps=0.0, ret=math.nan)
+        self._task = self._p.add_task("train", total=total, completed=completed, sps=0.0, ret=math.nan)
         self._p.start()
 
     def update(self, step: int, sps: float, ret: float) -> None:
@@ -249,9 +381,6 @@ class _Progress:
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
     """Load the latest checkpoint of a run: (config, model, learner, normalizer, meta)."""
-    from proxrl.checkpoint import CheckpointError
-    from proxrl.config import from_dict
-
     run_dir = Path(run_dir)
     path = latest_checkpoint(run_dir / "checkpoints")
     if path is None:
