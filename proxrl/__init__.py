@@ -2,6 +2,10 @@
 
 __version__ = "0.1.0"
 
+from proxrl._jax_setup import configure_jax  # noqa: E402  (before any JAX array exists)
+
+configure_jax()
+
 from proxrl.config import (  # noqa: E402
     ConfigError,
     ConstraintConfig,

@@ -53,3 +53,42 @@ def bootstrap_ci(
     stats = np.array([stat(x[i]) for i in idx])
     a = (1.0 - level) / 2.0
     return float(np.quantile(stats, a)), float(np.quantile(stats, 1.0 - a))
+
+
+def collapsed(curve: np.ndarray, fraction: float = 0.5) -> bool:
+    """True if the run's binned return dropped by more than ``fraction`` from its best and stayed there.
+
+    "Stayed there": every bin after the first drop below ``(1 - fraction) * best`` stays below it.
+    """
+    c = np.asarray(curve, float)
+    c = c[np.isfinite(c)]
+    if len(c) < 2:
+        return False
+    best_i = int(np.argmax(c))
+    best = c[best_i]
+    if best <= 0:
+        return False
+    after = c[best_i + 1 :]
+    below = after < (1.0 - fraction) * best
+    if not below.any():
+        return False
+    return bool(below[int(np.argmax(below)) :].all())
+
+
+def area_under_curve(curve: np.ndarray) -> float:
+    """Mean of the binned return curve over training (area under it per unit of steps)."""
+    c = np.asarray(curve, float)
+    return float(np.nanmean(c)) if np.isfinite(c).any() else float("nan")
+
+
+def bootstrap_diff_ci(
+    a: np.ndarray, b: np.ndarray, level: float = 0.95, n_boot: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap CI of mean(a) - mean(b), resampling each group independently."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    rng = np.random.default_rng(seed)
+    da = a[rng.integers(0, len(a), (n_boot, len(a)))].mean(axis=1)
+    db = b[rng.integers(0, len(b), (n_boot, len(b)))].mean(axis=1)
+    q = (1.0 - level) / 2.0
+    d = da - db
+    return float(np.quantile(d, q)), float(np.quantile(d, 1.0 - q))

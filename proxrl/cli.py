@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -35,6 +35,53 @@ class ResumeArgs:
 
     run_dir: Annotated[str, tyro.conf.Positional]
     """Run directory written by ``proxrl train``."""
+
+
+@dataclass
+class ReproduceArgs:
+    """Reproduce the paper's empirical study (resumable: rerun the same command to continue)."""
+
+    task: Annotated[Literal["hopper"], tyro.conf.Positional]
+    """Which study: hopper (PPO, PC-PPO fast and exact, PPO with entropy bonus 0.01 / 0.001)."""
+    seeds: int = 10
+    """Seeds per method."""
+    total_steps: int = 1_000_000
+    """Environment steps per run."""
+    out: str | None = None
+    """Output folder for CSVs, figures, summary.csv and REPORT.md (default results/TASK)."""
+    runs_dir: str | None = None
+    """Folder of the run directories (default runs/reproduce-TASK)."""
+    workers: int | None = None
+    """Runs in parallel (default: number of cores)."""
+
+
+@dataclass
+class PlotArgs:
+    """Draw mean-over-seeds curves with 95% bootstrap bands for any set of runs."""
+
+    run_dirs: Annotated[tuple[str, ...], tyro.conf.Positional]
+    """Run directories (or metrics CSVs); names ending in _seedN are grouped."""
+    out: str = "plot.png"
+    """Output PNG."""
+    column: str = "episodic_return"
+    """metrics.csv column to plot (e.g. entropy, log_std)."""
+
+
+def _reproduce(args: ReproduceArgs) -> int:
+    from proxrl.experiments.reproduce import reproduce_hopper
+
+    out = args.out or f"results/{args.task}"
+    reproduce_hopper(args.seeds, args.total_steps, out, args.runs_dir or f"runs/reproduce-{args.task}", args.workers)
+    print(f"wrote {out}/REPORT.md")
+    return 0
+
+
+def _plot(args: PlotArgs) -> int:
+    from proxrl.plotting import group_runs, plot_metric
+
+    plot_metric(group_runs(args.run_dirs), args.column, args.out, args.column, args.column)
+    print(f"wrote {args.out}")
+    return 0
 
 
 def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
@@ -75,7 +122,7 @@ def _eval(args: EvalArgs) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"train": TrainConfig, "resume": ResumeArgs, "eval": EvalArgs},
+        {"train": TrainConfig, "resume": ResumeArgs, "eval": EvalArgs, "reproduce": ReproduceArgs, "plot": PlotArgs},
         args=argv,
         prog="proxrl",
         description="proxrl: proximity-constrained reinforcement learning",
@@ -85,6 +132,10 @@ def main(argv: list[str] | None = None) -> int:
             return _train(cmd)
         if isinstance(cmd, ResumeArgs):
             return _train(TrainConfig(), cmd.run_dir)
+        if isinstance(cmd, ReproduceArgs):
+            return _reproduce(cmd)
+        if isinstance(cmd, PlotArgs):
+            return _plot(cmd)
         return _eval(cmd)
     except (ConfigError, CheckpointError) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)

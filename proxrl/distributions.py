@@ -6,12 +6,14 @@ dimension last and sum over it.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
 __all__ = ["gaussian_log_prob", "gaussian_entropy", "gaussian_kl", "gaussian_sample"]
 
-_LOG_2PI = jnp.log(2.0 * jnp.pi)
+_LOG_2PI = math.log(2.0 * math.pi)
 
 
 def gaussian_log_prob(mu: jax.Array, log_std: jax.Array, x: jax.Array) -> jax.Array:

@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from proxrl import __version__
+from proxrl._jax_setup import configure_jax
 from proxrl.algos.ppo import ppo_loss
 from proxrl.checkpoint import (
     CheckpointError,
@@ -50,11 +51,6 @@ __all__ = ["train", "resume", "Result", "ModelError", "build_learner", "configur
 
 class ModelError(FloatingPointError):
     """The model produced a non-finite loss or gradient."""
-
-
-def configure_jax() -> None:
-    """Synchronous CPU dispatch: cuts each small jitted call (the rollout's policy) by ~30 us."""
-    jax.config.update("jax_cpu_enable_async_dispatch", False)
 
 
 @dataclass

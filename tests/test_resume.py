@@ -1,7 +1,6 @@
 """Exact resume, SIGTERM checkpoints and crash safety (SIGKILL at random moments)."""
 
 import csv
-import os
 import random
 import signal
 import subprocess

@@ -1,0 +1,1 @@
+"""Experiments: the paper reproduction and studies, built on resumable run sets."""

@@ -1,0 +1,114 @@
+"""A set of training runs executed as resumable units, in parallel worker processes.
+
+Each unit is one :class:`~proxrl.config.TrainConfig` with its own run directory. A unit whose
+directory holds a final checkpoint of the same configuration is skipped; one with an earlier
+checkpoint is resumed from it; any other is started afresh. Killed and restarted, a run set
+therefore does no run twice and loses at most the work since each run's last checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from proxrl.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+from proxrl.config import TrainConfig, from_dict, to_dict
+
+__all__ = ["Unit", "unit_status", "run_units"]
+
+# fields that do not change what a run computes
+_NEUTRAL = ("run_dir", "progress", "tensorboard", "checkpoint_every", "keep_checkpoints")
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One run of a run set: a label (method), a seed and its config (with run_dir set)."""
+
+    method: str
+    seed: int
+    config: TrainConfig
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.config.run_dir)
+
+
+def _same_run(a: dict, b: dict) -> bool:
+    strip = lambda d: {k: v for k, v in d.items() if k not in _NEUTRAL}  # noqa: E731
+    return strip(a) == strip(b)
+
+
+def unit_status(unit: Unit) -> str:
+    """'done', 'partial' (resumable checkpoint) or 'new'."""
+    path = latest_checkpoint(unit.run_dir / "checkpoints")
+    if path is None:
+        return "new"
+    try:
+        meta = load_checkpoint(path)["meta"]
+    except CheckpointError:
+        return "new"
+    if not _same_run(meta["config"], json.loads(json.dumps(to_dict(unit.config)))):
+        return "new"
+    return "done" if meta["iteration"] >= unit.config.num_iterations else "partial"
+
+
+def _run_one(unit: Unit) -> tuple[Unit, str, float]:
+    status = unit_status(unit)
+    if status == "done":
+        return unit, "skipped (done)", 0.0
+    if status == "new" and unit.run_dir.exists():
+        shutil.rmtree(unit.run_dir)
+    unit.run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
+        json.dump({"config": to_dict(unit.config), "resume": status == "partial"}, fh)
+        spec = fh.name
+    t = time.time()
+    proc = subprocess.run(
+        [sys.executable, "-m", "proxrl.experiments.runset", spec], capture_output=True, text=True, check=False
+    )
+    Path(spec).unlink(missing_ok=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"run {unit.run_dir} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
+    return unit, "resumed" if status == "partial" else "trained", time.time() - t
+
+
+def run_units(units: Sequence[Unit], workers: int, log=print) -> None:
+    """Run every unit not yet done, ``workers`` at a time, printing runs done / total and an ETA."""
+    total = len(units)
+    todo = [u for u in units if unit_status(u) != "done"]
+    done = total - len(todo)
+    log(f"{done}/{total} runs already done; {len(todo)} to run with {workers} worker(s)")
+    if not todo:
+        return
+    start = time.time()
+    finished = 0
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        futures = [pool.submit(_run_one, u) for u in todo]
+        for fut in as_completed(futures):
+            unit, what, secs = fut.result()
+            finished += 1
+            rate = (time.time() - start) / finished
+            eta = rate * (len(todo) - finished)
+            log(
+                f"[{done + finished}/{total}] {unit.method} seed {unit.seed}: {what} in {secs:.0f} s; "
+                f"about {eta / 60:.1f} min left"
+            )
+
+
+def _main(spec_path: str) -> None:
+    from proxrl.train import train
+
+    spec = json.loads(Path(spec_path).read_text())
+    train(from_dict(spec["config"]), resume=spec["resume"])
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1])

@@ -1,0 +1,102 @@
+"""A miniature reproduction: every file, the right columns, resumable without doing a run twice."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, collapsed, iqm
+from proxrl.experiments.reproduce import HOPPER_METHODS
+
+SCRIPT = textwrap.dedent(
+    """
+    import sys
+    from proxrl.experiments.reproduce import reproduce_hopper
+    from tests.conftest import small_config
+    base = small_config(total_steps=1024, checkpoint_every=1)
+    reproduce_hopper(seeds=2, total_steps=1024, out=sys.argv[1], runs_dir=sys.argv[2], workers=2,
+                     env="InvertedPendulum-v5", base=base)
+    """
+)
+
+
+def _reproduce(out, runs):
+    return subprocess.Popen(
+        [sys.executable, "-c", SCRIPT, str(out), str(runs)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
+@pytest.mark.slow
+def test_miniature_reproduction_writes_everything_and_resumes(tmp_path):
+    out, runs = tmp_path / "out", tmp_path / "runs"
+    first = _reproduce(out, runs)
+    # let some runs finish, then kill the whole reproduction
+    deadline = time.time() + 240
+    while time.time() < deadline and len(list(runs.glob("*/checkpoints/ckpt_00000004.msgpack"))) < 3:
+        time.sleep(0.5)
+    os.killpg(first.pid, signal.SIGKILL)
+    log1 = first.communicate()[0]
+    done_first = {p.parent.parent.name for p in runs.glob("*/checkpoints/ckpt_00000004.msgpack")}
+    assert done_first, log1
+    second = _reproduce(out, runs)
+    log2 = second.communicate(timeout=600)[0]
+    assert second.returncode == 0, log2
+    trained_again = [d for d in done_first if f"{d.rsplit('_seed', 1)[0]} seed {d[-1]}: trained" in log2]
+    assert not trained_again, log2
+    assert f"{len(done_first)}/10 runs already done" in log2 or "runs already done" in log2
+    for name in ["fig1_reward.png", "fig2_entropy.png", "fig3_entropy_bonus.png", "summary.csv", "REPORT.md"]:
+        assert (out / name).stat().st_size > 0, name
+    for method in HOPPER_METHODS:
+        for seed in range(2):
+            with open(out / f"{method}_seed{seed}.csv") as fh:
+                rows = list(csv.DictReader(fh))
+            assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4], (method, seed)
+            assert {"episodic_return", "entropy", "log_std", "global_step"} <= set(rows[0])
+    with open(out / "summary.csv") as fh:
+        summary = list(csv.DictReader(fh))
+    assert [r["method"] for r in summary] == list(HOPPER_METHODS)
+    assert {
+        "final_mean",
+        "final_iqm",
+        "final_ci_lo",
+        "final_ci_hi",
+        "auc",
+        "collapses",
+        "final_entropy",
+        "final_std_across_seeds",
+    } <= set(summary[0])
+    report = (out / "REPORT.md").read_text()
+    for claim in ["more stably", "higher reward", "explores more", "variance to infinity"]:
+        assert claim in report
+
+
+def test_bootstrap_ci_against_hand_computation():
+    assert bootstrap_ci(np.array([3.0, 3.0, 3.0])) == (3.0, 3.0)
+    # two samples {0, 1}: resampled means are 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4
+    lo, hi = bootstrap_ci(np.array([0.0, 1.0]))
+    assert (lo, hi) == (0.0, 1.0)
+    lo, hi = bootstrap_ci(np.array([0.0, 1.0]), level=0.4)  # 30% and 70% quantiles: both 0.5
+    assert (lo, hi) == (0.5, 0.5)
+    x = np.random.default_rng(1).normal(10.0, 2.0, 400)
+    lo, hi = bootstrap_ci(x)
+    half = 1.96 * x.std() / np.sqrt(len(x))  # normal approximation
+    assert abs(lo - (x.mean() - half)) < 0.05 and abs(hi - (x.mean() + half)) < 0.05
+    lo, hi = bootstrap_diff_ci(np.array([5.0, 5.0]), np.array([2.0, 2.0]))
+    assert (lo, hi) == (3.0, 3.0)
+
+
+def test_iqm_and_collapse_by_hand():
+    assert iqm(np.array([0.0, 1.0, 2.0, 3.0, 100.0, -100.0, 1.5, 2.5])) == pytest.approx((1.0 + 1.5 + 2.0 + 2.5) / 4)
+    assert collapsed(np.array([100.0, 1000.0, 400.0, 300.0]))
+    assert not collapsed(np.array([100.0, 1000.0, 400.0, 900.0]))  # recovered
+    assert not collapsed(np.array([100.0, 1000.0, 800.0, 700.0]))  # never below half
