@@ -1,7 +1,7 @@
-"""Diagonal Gaussian: log-density, entropy and KL, as small pure functions.
+"""Diagonal Gaussian and Categorical: log-density, entropy and KL, as small pure functions.
 
-All functions take the mean ``mu`` and log standard deviation ``log_std`` with the action
-dimension last and sum over it.
+Gaussian functions take the mean ``mu`` and log standard deviation ``log_std`` with the action
+dimension last and sum over it; categorical ones take unnormalised ``logits``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,15 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["gaussian_log_prob", "gaussian_entropy", "gaussian_kl", "gaussian_sample"]
+__all__ = [
+    "gaussian_log_prob",
+    "gaussian_entropy",
+    "gaussian_kl",
+    "gaussian_sample",
+    "categorical_log_prob",
+    "categorical_entropy",
+    "categorical_kl",
+]
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -37,3 +45,22 @@ def gaussian_kl(mu_p: jax.Array, log_std_p: jax.Array, mu_q: jax.Array, log_std_
 def gaussian_sample(key: jax.Array, mu: jax.Array, log_std: jax.Array) -> jax.Array:
     """x = mu + sigma * eps, eps ~ N(0, I)."""
     return mu + jnp.exp(log_std) * jax.random.normal(key, mu.shape, mu.dtype)
+
+
+def categorical_log_prob(logits: jax.Array, a: jax.Array) -> jax.Array:
+    """log pi(a) = log_softmax(logits)[a]."""
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    return jnp.take_along_axis(logp, a[..., None].astype(jnp.int32), axis=-1)[..., 0]
+
+
+def categorical_entropy(logits: jax.Array) -> jax.Array:
+    """H(pi) = -sum_a pi(a) log pi(a)."""
+    logp = jax.nn.log_softmax(logits, axis=-1)
+    return -jnp.sum(jnp.exp(logp) * logp, axis=-1)
+
+
+def categorical_kl(logits_p: jax.Array, logits_q: jax.Array) -> jax.Array:
+    """KL(p || q) = sum_a p(a) (log p(a) - log q(a))."""
+    lp = jax.nn.log_softmax(logits_p, axis=-1)
+    lq = jax.nn.log_softmax(logits_q, axis=-1)
+    return jnp.sum(jnp.exp(lp) * (lp - lq), axis=-1)

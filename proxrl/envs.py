@@ -26,19 +26,25 @@ class EnvError(ValueError):
 
 
 def check_spaces(env_id: str, obs_space: gym.Space, act_space: gym.Space) -> None:
-    """Raise :class:`ConfigError` unless the spaces are a flat Box observation and a finite Box action."""
+    """Raise :class:`ConfigError` unless the observation is a flat Box and the action a finite Box or a Discrete."""
     if isinstance(act_space, gym.spaces.Discrete):
-        raise ConfigError(
-            "env",
-            env_id,
-            f"has a Discrete action space {act_space}; proxrl's PPO needs a Box (continuous) action space for now",
-        )
+        if act_space.start != 0:
+            raise ConfigError("env", env_id, f"has a Discrete action space starting at {act_space.start}; 0 is needed")
+        check_obs_space(env_id, obs_space)
+        return
     if not isinstance(act_space, gym.spaces.Box):
-        raise ConfigError("env", env_id, f"has action space {act_space}; only Box action spaces are supported")
+        raise ConfigError(
+            "env", env_id, f"has action space {act_space}; only Box (Gaussian) and Discrete (Categorical) are supported"
+        )
     if not (np.all(np.isfinite(act_space.low)) and np.all(np.isfinite(act_space.high))):
         raise ConfigError("env", env_id, f"has an unbounded action space {act_space}; its Box bounds must be finite")
     if len(act_space.shape) != 1:
         raise ConfigError("env", env_id, f"has action shape {act_space.shape}; only flat (1-D) actions are supported")
+    check_obs_space(env_id, obs_space)
+
+
+def check_obs_space(env_id: str, obs_space: gym.Space) -> None:
+    """Raise :class:`ConfigError` unless the observation space is a flat numeric Box."""
     if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) != 1:
         raise ConfigError(
             "env", env_id, f"has observation space {obs_space}; only flat (1-D) Box observations are supported"

@@ -44,8 +44,8 @@ def evaluate(
         video_dir = str(Path(run_dir) / "videos")
         os.makedirs(video_dir, exist_ok=True)
         env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda i: i == 0)
-    policy = jax.jit(lambda p, o: model.dist(p, o)[0])
-    low, high = env.action_space.low, env.action_space.high
+    policy = jax.jit(lambda p, o: model.mode(model.dist(p, o)))
+    continuous = model.kind == "gaussian"
     returns = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
@@ -53,7 +53,8 @@ def evaluate(
         while not done:
             o = normalizer.apply_obs(np.asarray(obs, np.float64)[None])
             a = np.asarray(policy(learner.params, o))[0]
-            obs, r, term, trunc, _ = env.step(np.clip(a, low, high))
+            a = np.clip(a, env.action_space.low, env.action_space.high) if continuous else int(a)
+            obs, r, term, trunc, _ = env.step(a)
             total += float(r)
             done = term or trunc
         returns.append(total)

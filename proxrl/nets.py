@@ -13,9 +13,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from proxrl import distributions as D
 from proxrl.config import PolicyConfig
 
-__all__ = ["ActorCritic", "Params"]
+__all__ = ["ActorCritic", "CategoricalActorCritic", "Params", "make_model"]
 
 Params = dict
 
@@ -94,3 +95,86 @@ class ActorCritic:
     def value(self, params: Params, obs: jax.Array) -> jax.Array:
         """V(obs), shape obs.shape[:-1]."""
         return self._critic().apply(params["critic"], obs)[..., 0]
+
+    # the distribution interface shared with CategoricalActorCritic
+    kind = "gaussian"
+    action_dtype = np.float32
+
+    def log_prob(self, dist: tuple[jax.Array, jax.Array], a: jax.Array) -> jax.Array:
+        return D.gaussian_log_prob(dist[0], dist[1], a)
+
+    def entropy(self, dist: tuple[jax.Array, jax.Array]) -> jax.Array:
+        return D.gaussian_entropy(dist[1])
+
+    def kl(self, p: tuple[jax.Array, jax.Array], q: tuple[jax.Array, jax.Array]) -> jax.Array:
+        return D.gaussian_kl(p[0], p[1], q[0], q[1])
+
+    def noise(self, key: jax.Array, batch_shape: tuple[int, ...]) -> jax.Array:
+        """eps ~ N(0, I) for :meth:`sample`."""
+        return jax.random.normal(key, (*batch_shape, self.act_dim))
+
+    def sample(self, dist: tuple[jax.Array, jax.Array], noise: jax.Array) -> jax.Array:
+        """a = mu + sigma * eps."""
+        return dist[0] + jnp.exp(dist[1]) * noise
+
+    def mode(self, dist: tuple[jax.Array, jax.Array]) -> jax.Array:
+        return dist[0]
+
+
+class _LogitsActor(nn.Module):
+    hidden: tuple[int, ...]
+    num_actions: int
+    activation: str
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array]:
+        return (_MLP(self.hidden, self.num_actions, 0.01, self.activation)(obs),)
+
+
+@dataclass(frozen=True)
+class CategoricalActorCritic(ActorCritic):
+    """Categorical actor (logits head) for Discrete action spaces; ``act_dim`` = number of actions.
+
+    ``dist`` returns a 1-tuple ``(logits,)``; sampling uses the Gumbel-max trick with noise drawn
+    in advance, like the Gaussian's.
+    """
+
+    kind = "categorical"
+    action_dtype = np.int64
+
+    @property
+    def has_log_std_param(self) -> bool:
+        return False
+
+    def _actor(self) -> _LogitsActor:  # type: ignore[override]
+        return _LogitsActor(self.hidden, self.act_dim, self.activation)
+
+    def log_prob(self, dist: tuple[jax.Array], a: jax.Array) -> jax.Array:  # type: ignore[override]
+        return D.categorical_log_prob(dist[0], a)
+
+    def entropy(self, dist: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
+        return D.categorical_entropy(dist[0])
+
+    def kl(self, p: tuple[jax.Array], q: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
+        return D.categorical_kl(p[0], q[0])
+
+    def noise(self, key: jax.Array, batch_shape: tuple[int, ...]) -> jax.Array:
+        """Gumbel(0, 1) noise for the Gumbel-max trick."""
+        return jax.random.gumbel(key, (*batch_shape, self.act_dim))
+
+    def sample(self, dist: tuple[jax.Array], noise: jax.Array) -> jax.Array:  # type: ignore[override]
+        """a = argmax(logits + g), g ~ Gumbel: a sample of Categorical(softmax(logits))."""
+        return jnp.argmax(dist[0] + noise, axis=-1)
+
+    def mode(self, dist: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
+        return jnp.argmax(dist[0], axis=-1)
+
+
+def make_model(cfg: PolicyConfig, obs_space: object, act_space: object) -> ActorCritic:
+    """A Gaussian actor-critic for a Box action space, a Categorical one for a Discrete space."""
+    import gymnasium as gym
+
+    obs_dim = int(obs_space.shape[0])  # type: ignore[attr-defined]
+    if isinstance(act_space, gym.spaces.Discrete):
+        return CategoricalActorCritic(obs_dim, int(act_space.n), tuple(cfg.hidden_sizes), cfg.activation)
+    return ActorCritic.from_config(cfg, obs_dim, int(act_space.shape[0]))  # type: ignore[attr-defined]

@@ -16,7 +16,6 @@ import jax
 import jax.numpy as jnp
 
 from proxrl.algos.ppo import Batch
-from proxrl.distributions import gaussian_log_prob
 from proxrl.proximity import advance_anchors, advance_magnitudes, proximity_penalty
 from proxrl.updates import STEPS, StepContext
 
@@ -90,8 +89,7 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
         rewards = r.rewards + gamma * model.value(params, r.final_obs) * r.truncated
         last_value = model.value(params, r.last_obs)
         adv, returns = gae(rewards, values, r.dones, last_value, gamma, gae_lambda)
-        mu, log_std = model.dist(params, r.obs)
-        logp = gaussian_log_prob(mu, log_std, r.actions)
+        logp = model.log_prob(model.dist(params, r.obs), r.actions)
         flat = lambda x: x.reshape((T * N,) + x.shape[2:])  # noqa: E731
         return Batch(flat(r.obs), flat(r.actions), flat(logp), flat(values), flat(adv), flat(returns))
 
@@ -132,6 +130,7 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
 
 @partial(jax.jit, static_argnums=0)
 def act(model: Any, params: Any, obs: jax.Array, noise: jax.Array) -> jax.Array:
-    """a = mu(s) + sigma(s) * noise: one jitted call per vector step of the rollout."""
-    mu, log_std = model.dist(params, obs)
-    return mu + jnp.exp(log_std) * noise
+    """A sample of pi(.|s) from pre-drawn noise (Gaussian: mu + sigma * eps; Categorical: Gumbel-max).
+
+    One jitted call per vector step of the rollout."""
+    return model.sample(model.dist(params, obs), noise)

@@ -40,7 +40,7 @@ from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import EnvError, Normalizer, make_vec_env
 from proxrl.envstate import get_env_states, set_env_states
 from proxrl.logger import RunLogger, metric_key
-from proxrl.nets import ActorCritic
+from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, Rollout, act, make_update
 from proxrl.proximity import build_constraints, init_constraint_states
 from proxrl.updates import StepContext, make_optimizer
@@ -70,9 +70,13 @@ class Result:
         return self.learner.params
 
 
-def build_learner(cfg: TrainConfig, obs_dim: int, act_dim: int) -> tuple[ActorCritic, StepContext, Learner]:
-    """Model, step context (loss, optimizer, constraints) and the initial learner state for ``cfg``."""
-    model = ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
+def build_learner(
+    cfg: TrainConfig, obs_dim: int, act_dim: int, model: ActorCritic | None = None
+) -> tuple[ActorCritic, StepContext, Learner]:
+    """Model, step context (loss, optimizer, constraints) and the initial learner state for ``cfg``.
+
+    ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
+    model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
     constraints = build_constraints(cfg.constraints(), model)
     steps_per_iteration = cfg.ppo.num_epochs * cfg.ppo.num_minibatches
     schedule = learning_rate_schedule(cfg.ppo, steps_per_iteration, cfg.num_iterations)
@@ -170,8 +174,9 @@ class _StopOnSignal:
 
 def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
-    obs_dim, act_dim = int(obs_space.shape[0]), int(act_space.shape[0])
-    model, ctx, learner = build_learner(cfg, obs_dim, act_dim)
+    model = make_model(cfg.policy, obs_space, act_space)
+    obs_dim, act_dim = model.obs_dim, model.act_dim
+    model, ctx, learner = build_learner(cfg, obs_dim, act_dim, model)
     update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda)
     T, N = cfg.ppo.num_steps, cfg.num_envs
     normalizer = Normalizer(
@@ -180,9 +185,11 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
     meta = {"config": to_dict(cfg), "versions": _versions(), "obs_space": str(obs_space), "act_space": str(act_space)}
     rollout_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
-    low, high = act_space.low.astype(np.float32), act_space.high.astype(np.float32)
+    continuous = model.kind == "gaussian"
+    if continuous:
+        low, high = act_space.low.astype(np.float32), act_space.high.astype(np.float32)
     obs_buf = np.zeros((T, N, obs_dim), np.float32)
-    act_buf = np.zeros((T, N, act_dim), np.float32)
+    act_buf = np.zeros((T, N, act_dim) if continuous else (T, N), model.action_dtype)
     rew_buf = np.zeros((T, N), np.float32)
     done_buf = np.zeros((T, N), np.float32)
     trunc_buf = np.zeros((T, N), np.float32)
@@ -243,7 +250,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     interrupted = False
     try:
         for it in range(start_iteration, cfg.num_iterations):
-            noise = np.asarray(jax.random.normal(jax.random.fold_in(rollout_key, it), (T, N, act_dim)))
+            noise = np.asarray(model.noise(jax.random.fold_in(rollout_key, it), (T, N)))
             params = learner.params
             final_buf.fill(0.0)
             ep_returns, ep_lengths = [], []
@@ -251,7 +258,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
                 obs_buf[t] = obs
                 a = np.asarray(act(model, params, obs, noise[t]))
                 act_buf[t] = a
-                raw, reward, term, trunc, info = envs.step(np.clip(a, low, high))
+                raw, reward, term, trunc, info = envs.step(np.clip(a, low, high) if continuous else a)
                 global_step += N
                 _check_finite_step(raw, reward, global_step)
                 done = term | trunc
@@ -385,8 +392,8 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
     envs = make_vec_env(cfg.env, 1)
-    obs_dim = int(envs.single_observation_space.shape[0])
-    act_dim = int(envs.single_action_space.shape[0])
+    model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
+    obs_dim, act_dim = model.obs_dim, model.act_dim
     spaces = (str(envs.single_observation_space), str(envs.single_action_space))
     envs.close()
     if spaces != (ck["meta"]["obs_space"], ck["meta"]["act_space"]):
@@ -394,7 +401,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
             f"{path} was written for spaces {ck['meta']['obs_space']} / {ck['meta']['act_space']}, "
             f"but {cfg.env} now has {spaces[0]} / {spaces[1]}"
         )
-    model, _, template = build_learner(cfg, obs_dim, act_dim)
+    model, _, template = build_learner(cfg, obs_dim, act_dim, model)
     learner = restore_learner(template, ck["learner"], path)
     normalizer = Normalizer(obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward)
     normalizer.normalize_obs, normalizer.normalize_reward = cfg.normalize_obs, cfg.normalize_reward

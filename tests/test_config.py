@@ -56,9 +56,21 @@ def test_unknown_env_suggests_the_closest_id():
     assert e.value.field == "env"
 
 
-def test_discrete_action_space_is_refused_clearly():
-    with pytest.raises(ConfigError, match="Discrete action space") as e:
-        train(_cfg(env="CartPole-v1", algo="ppo", num_envs=1, ppo=PPOConfig(num_steps=64, num_minibatches=4)))
+def test_log_std_statistic_on_a_categorical_policy_is_refused():
+    cfg = _cfg(
+        env="CartPole-v1",
+        num_envs=1,
+        ppo=PPOConfig(num_steps=64, num_minibatches=4),
+        proximity=ConstraintConfig(statistic="log_std"),
+    )
+    with pytest.raises(ConfigError, match="only for Gaussian policies; this policy is categorical") as e:
+        train(cfg)
+    assert e.value.field == "proximity.statistic"
+
+
+def test_unsupported_observation_space_is_refused_clearly():
+    with pytest.raises(ConfigError, match="only flat") as e:
+        train(_cfg(env="Blackjack-v1", algo="ppo", num_envs=1, ppo=PPOConfig(num_steps=64, num_minibatches=4)))
     assert e.value.field == "env"
 
 

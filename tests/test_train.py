@@ -51,6 +51,22 @@ def test_pc_ppo_learns_and_large_k_keeps_entropy(small):
     assert drift_pc < 0.5 * drift_ppo, (drift_pc, drift_ppo)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["ppo", "pc-ppo"])
+def test_categorical_policy_learns_cartpole(small, algo):
+    cfg = small(
+        env="CartPole-v1",
+        algo=algo,
+        total_steps=40_960,
+        num_envs=4,
+        ppo=PPOConfig(num_steps=256, num_minibatches=8, num_epochs=4),
+    )
+    result = train(cfg)
+    assert result.metrics[0]["charts/episodic_return"] < 40
+    assert _final_return(result) > 150
+    assert "charts/log_std" not in result.metrics[0]
+
+
 @pytest.mark.parametrize("algo", ["ppo", "pc-ppo"])
 def test_same_seed_same_numbers_different_seed_differs(small, algo):
     a = train(small(algo=algo))

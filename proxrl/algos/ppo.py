@@ -8,7 +8,6 @@ import jax
 import jax.numpy as jnp
 
 from proxrl.config import PPOConfig
-from proxrl.distributions import gaussian_entropy, gaussian_log_prob
 
 __all__ = ["Batch", "ppo_loss", "clipped_surrogate", "value_loss"]
 
@@ -40,8 +39,8 @@ def value_loss(v: jax.Array, v_old: jax.Array, returns: jax.Array, clip: float |
 
 def ppo_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
     """loss = L^CLIP + vf_coef * L^V - ent_coef * H (a loss to minimise: -L of the paper)."""
-    mu, log_std = model.dist(params, batch.obs)
-    logp = gaussian_log_prob(mu, log_std, batch.actions)
+    dist = model.dist(params, batch.obs)
+    logp = model.log_prob(dist, batch.actions)
     log_ratio = logp - batch.logp
     ratio = jnp.exp(log_ratio)
     adv = batch.advantages
@@ -50,7 +49,7 @@ def ppo_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax
     pg_loss = clipped_surrogate(ratio, adv, cfg.clip_coef)
     v = model.value(params, batch.obs)
     v_loss = value_loss(v, batch.values, batch.returns, cfg.clip_coef if cfg.clip_vloss else None)
-    entropy = jnp.mean(gaussian_entropy(log_std))
+    entropy = jnp.mean(model.entropy(dist))
     loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
     metrics = {
         "losses/policy_loss": pg_loss,
@@ -58,6 +57,7 @@ def ppo_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax
         "losses/entropy": entropy,
         "losses/approx_kl": jnp.mean((ratio - 1.0) - log_ratio),
         "losses/clipfrac": jnp.mean((jnp.abs(ratio - 1.0) > cfg.clip_coef).astype(jnp.float32)),
-        "charts/log_std": jnp.mean(log_std),
     }
+    if model.kind == "gaussian":
+        metrics["charts/log_std"] = jnp.mean(dist[1])
     return loss, metrics

@@ -14,6 +14,7 @@ import os
 import platform
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,18 +29,21 @@ from proxrl.analysis import (
     iqm,
     read_metrics,
 )
-from proxrl.config import ConstraintConfig, PPOConfig, TrainConfig
+from proxrl.config import TrainConfig
 from proxrl.experiments.runset import Unit, run_units
 from proxrl.plotting import plot_metric
 
 __all__ = ["HOPPER_METHODS", "hopper_units", "reproduce_hopper", "summarize"]
 
-HOPPER_METHODS: dict[str, dict] = {
-    "ppo": {"algo": "ppo"},
-    "pc-ppo": {"algo": "pc-ppo"},
-    "pc-ppo-exact": {"algo": "pc-ppo", "proximity": ConstraintConfig(update="exact")},
-    "ppo-ent0.01": {"algo": "ppo", "ppo": PPOConfig(ent_coef=0.01)},
-    "ppo-ent0.001": {"algo": "ppo", "ppo": PPOConfig(ent_coef=0.001)},
+R = dataclasses.replace
+
+# each method is a change of the base config (so a base's PPO or proximity settings are kept)
+HOPPER_METHODS: dict[str, Callable[[TrainConfig], TrainConfig]] = {
+    "ppo": lambda c: R(c, algo="ppo"),
+    "pc-ppo": lambda c: R(c, algo="pc-ppo"),
+    "pc-ppo-exact": lambda c: R(c, algo="pc-ppo", proximity=R(c.proximity, update="exact")),
+    "ppo-ent0.01": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.01)),
+    "ppo-ent0.001": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.001)),
 }
 
 
@@ -50,16 +54,15 @@ def hopper_units(
     base = base or TrainConfig()
     units = []
     for seed in range(seeds):
-        for method, changes in HOPPER_METHODS.items():
+        for method, change in HOPPER_METHODS.items():
             cfg = dataclasses.replace(
-                base,
+                change(base),
                 env=env,
                 seed=seed,
                 total_steps=total_steps,
                 run_dir=str(runs_dir / f"{method}_seed{seed}"),
                 progress=False,
                 tensorboard=False,
-                **changes,
             )
             units.append(Unit(method, seed, cfg))
     return units

@@ -58,8 +58,13 @@ def build_constraints(configs: Sequence[ConstraintConfig], model: Any) -> tuple[
         prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
         validate_constraint(c, prefix)
         stat = statistics.REGISTRY[c.statistic]
-        if stat.needs_gaussian and not hasattr(model, "dist"):
-            raise ConfigError(f"{prefix}.statistic", c.statistic, "needs a Gaussian policy with a log-std")
+        if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
+            raise ConfigError(
+                f"{prefix}.statistic",
+                c.statistic,
+                f"is defined only for Gaussian policies; this policy is {model.kind} "
+                "(use entropy, distribution or value)",
+            )
         n = seen.get(c.statistic, 0)
         seen[c.statistic] = n + 1
         name = c.statistic if n == 0 else f"{c.statistic}_{n}"

@@ -14,7 +14,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from proxrl.distributions import gaussian_kl
+from proxrl.distributions import categorical_kl, gaussian_kl
 
 __all__ = ["Distance", "REGISTRY", "squared", "absolute", "huber", "inverse_huber", "kl", "make_distance"]
 
@@ -66,8 +66,10 @@ def inverse_huber(a: jax.Array, b: jax.Array) -> jax.Array:
 
 
 @_register("kl", needs_distribution=True)
-def kl(a: tuple[jax.Array, jax.Array], b: tuple[jax.Array, jax.Array]) -> jax.Array:
-    """d(a, b) = mean_s KL(pi_anchor(.|s) || pi_theta(.|s)) for Gaussian (mu, log sigma) pairs."""
+def kl(a: tuple[jax.Array, ...], b: tuple[jax.Array, ...]) -> jax.Array:
+    """d(a, b) = mean_s KL(pi_anchor(.|s) || pi_theta(.|s)), for Gaussian (mu, log sigma) or Categorical (logits,)."""
+    if len(a) == 1:
+        return jnp.mean(categorical_kl(a[0], b[0]))
     return jnp.mean(gaussian_kl(a[0], a[1], b[0], b[1]))
 
 

@@ -17,8 +17,6 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jnp
 
-from proxrl.distributions import gaussian_entropy
-
 __all__ = ["Statistic", "REGISTRY", "register", "entropy", "mean_action", "log_std", "std", "distribution", "value"]
 
 StatFn = Callable[[Any, Any, jax.Array], Any]
@@ -56,14 +54,13 @@ def register(
     return deco
 
 
-@register("entropy", "scalar", per_state=False, needs_gaussian=True)
+@register("entropy", "scalar", per_state=False)
 def entropy(model: Any, params: Any, obs: jax.Array) -> jax.Array:
-    """f(theta) = (1/B) sum_s H(pi_theta(.|s)) = mean_s sum_i [log sigma_i(s) + log(2 pi e)/2].
+    """f(theta) = (1/B) sum_s H(pi_theta(.|s)); for a Gaussian mean_s sum_i [log sigma_i(s) + log(2 pi e)/2].
 
     With a state-independent std this does not depend on the states.
     """
-    _, ls = model.dist(params, obs)
-    return jnp.mean(gaussian_entropy(ls))
+    return jnp.mean(model.entropy(model.dist(params, obs)))
 
 
 @register("mean_action", "vector", per_state=True, needs_gaussian=True)
@@ -87,9 +84,9 @@ def std(model: Any, params: Any, obs: jax.Array) -> jax.Array:
     return jnp.mean(jnp.exp(ls).reshape(-1, ls.shape[-1]), axis=0)
 
 
-@register("distribution", "distribution", per_state=True, needs_gaussian=True)
-def distribution(model: Any, params: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """f(theta) = pi_theta(.|s) as its parameters (mu, log sigma) per state; pair it with d = KL."""
+@register("distribution", "distribution", per_state=True)
+def distribution(model: Any, params: Any, obs: jax.Array) -> tuple[jax.Array, ...]:
+    """f(theta) = pi_theta(.|s) as its parameters per state, (mu, log sigma) or (logits,); pair it with d = KL."""
     return model.dist(params, obs)
 
 
