@@ -41,18 +41,21 @@ class ResumeArgs:
 class ReproduceArgs:
     """Reproduce the paper's empirical study (resumable: rerun the same command to continue)."""
 
-    task: Annotated[Literal["hopper"], tyro.conf.Positional]
-    """Which study: hopper (PPO, PC-PPO fast and exact, PPO with entropy bonus 0.01 / 0.001)."""
+    task: Annotated[Literal["hopper", "discrete"], tyro.conf.Positional]
+    """hopper: PPO, PC-PPO fast and exact, PPO with entropy bonus 0.01 / 0.001 on Hopper-v5;
+    discrete: PPO, PPO + entropy bonus, PC-PPO on CartPole-v1 and Acrobot-v1."""
     seeds: int = 10
     """Seeds per method."""
-    total_steps: int = 1_000_000
-    """Environment steps per run."""
+    total_steps: int | None = None
+    """Environment steps per run (default: hopper 1,000,000; discrete 200,000)."""
     out: str | None = None
     """Output folder for CSVs, figures, summary.csv and REPORT.md (default results/TASK)."""
     runs_dir: str | None = None
     """Folder of the run directories (default runs/reproduce-TASK)."""
     workers: int | None = None
     """Runs in parallel (default: number of cores)."""
+    methods: tuple[str, ...] | None = None
+    """Only these methods' runs (outputs are written once all methods are done)."""
 
 
 @dataclass
@@ -68,11 +71,11 @@ class PlotArgs:
 
 
 def _reproduce(args: ReproduceArgs) -> int:
-    from proxrl.experiments.reproduce import reproduce_hopper
+    from proxrl.experiments.reproduce import reproduce
 
     out = args.out or f"results/{args.task}"
-    reproduce_hopper(args.seeds, args.total_steps, out, args.runs_dir or f"runs/reproduce-{args.task}", args.workers)
-    print(f"wrote {out}/REPORT.md")
+    done = reproduce(args.task, args.seeds, args.total_steps, out, args.runs_dir, args.workers, methods=args.methods)
+    print(f"wrote {out}/REPORT.md" if done is not None else "runs done; other methods remain before the report")
     return 0
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -53,7 +54,9 @@ def plot_metric(
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name, runs in groups.items():
         c = curves(runs, column, edges)
-        mean = np.nanmean(np.where(np.isfinite(c), c, np.nan), axis=0) if len(c) else c
+        with warnings.catch_warnings():  # bins where no run finished an episode stay NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(c, axis=0)
         (line,) = ax.plot(mid, mean, label=f"{name} (n={len(runs)})")
         if len(runs) > 1:
             band = [

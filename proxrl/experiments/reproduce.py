@@ -1,10 +1,16 @@
-"""``proxrl reproduce hopper``: the paper's empirical study on Hopper-v5, with several seeds.
+"""``proxrl reproduce hopper|discrete``: the paper's empirical study, with several seeds.
 
-Methods (every seed): PPO without entropy bonus (the paper's baseline); PC-PPO, entropy statistic,
-k = 0.01, fast update (the paper's method); PC-PPO with the exact update (Algorithm 1); PPO with
-an entropy bonus of 0.01 and of 0.001 (the variant the paper says drives the Gaussian's variance
-to infinity). Writes one CSV per run, fig1_reward.png, fig2_entropy.png, fig3_entropy_bonus.png,
-summary.csv and REPORT.md, and judges each of the paper's claims with the numbers.
+hopper (Hopper-v5), every seed: PPO without entropy bonus (the paper's baseline); PC-PPO, entropy
+statistic, k = 0.01, fast update (the paper's method); PC-PPO with the exact update (Algorithm 1);
+PPO with an entropy bonus of 0.01 and of 0.001 (the variant the paper says drives the Gaussian's
+variance to infinity).
+
+discrete (CartPole-v1, Acrobot-v1, Categorical policy): PPO, PPO with an entropy bonus of 0.01 and
+PC-PPO with the entropy statistic -- the paper's preliminary claim that in a finite action space
+the bonus and PC-PPO perform similarly.
+
+Writes one CSV per run, fig1_reward.png, fig2_entropy.png, fig3_entropy_bonus.png, summary.csv and
+REPORT.md (per env for discrete), and judges each claim with the numbers.
 """
 
 from __future__ import annotations
@@ -15,7 +21,9 @@ import platform
 import shutil
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,11 +37,11 @@ from proxrl.analysis import (
     iqm,
     read_metrics,
 )
-from proxrl.config import TrainConfig
-from proxrl.experiments.runset import Unit, run_units
+from proxrl.config import ConfigError, PPOConfig, TrainConfig
+from proxrl.experiments.runset import Unit, run_units, unit_status
 from proxrl.plotting import plot_metric
 
-__all__ = ["HOPPER_METHODS", "hopper_units", "reproduce_hopper", "summarize"]
+__all__ = ["DISCRETE_METHODS", "HOPPER_METHODS", "TASKS", "reproduce", "reproduce_hopper", "summarize", "task_units"]
 
 R = dataclasses.replace
 
@@ -46,15 +54,47 @@ HOPPER_METHODS: dict[str, Callable[[TrainConfig], TrainConfig]] = {
     "ppo-ent0.001": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.001)),
 }
 
+DISCRETE_METHODS: dict[str, Callable[[TrainConfig], TrainConfig]] = {
+    "ppo": lambda c: R(c, algo="ppo"),
+    "ppo-ent0.01": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.01)),
+    "pc-ppo": lambda c: R(c, algo="pc-ppo"),
+}
 
-def hopper_units(
-    seeds: int, total_steps: int, runs_dir: Path, env: str = "Hopper-v5", base: TrainConfig | None = None
+# CleanRL's classic-control PPO settings (4 envs x 128 steps, 4 epochs x 4 minibatches, lr 2.5e-4)
+DISCRETE_BASE = TrainConfig(
+    num_envs=4,
+    ppo=PPOConfig(learning_rate=2.5e-4, num_steps=128, num_epochs=4, num_minibatches=4),
+)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A reproduction: its envs, methods, base config and default length."""
+
+    envs: tuple[str, ...]
+    methods: dict[str, Callable[[TrainConfig], TrainConfig]]
+    base: TrainConfig
+    total_steps: int
+
+
+TASKS = {
+    "hopper": Task(("Hopper-v5",), HOPPER_METHODS, TrainConfig(), 1_000_000),
+    "discrete": Task(("CartPole-v1", "Acrobot-v1"), DISCRETE_METHODS, DISCRETE_BASE, 200_000),
+}
+
+
+def task_units(
+    methods: dict[str, Callable[[TrainConfig], TrainConfig]],
+    seeds: int,
+    total_steps: int,
+    runs_dir: Path,
+    env: str,
+    base: TrainConfig,
 ) -> list[Unit]:
     """One unit per (method, seed), seed-major so that a partial set stays balanced."""
-    base = base or TrainConfig()
     units = []
     for seed in range(seeds):
-        for method, change in HOPPER_METHODS.items():
+        for method, change in methods.items():
             cfg = dataclasses.replace(
                 change(base),
                 env=env,
@@ -68,25 +108,62 @@ def hopper_units(
     return units
 
 
-def reproduce_hopper(
+def reproduce(
+    task: str,
     seeds: int = 10,
-    total_steps: int = 1_000_000,
-    out: Path | str = "results/hopper",
-    runs_dir: Path | str = "runs/reproduce-hopper",
+    total_steps: int | None = None,
+    out: Path | str | None = None,
+    runs_dir: Path | str | None = None,
     workers: int | None = None,
-    env: str = "Hopper-v5",
+    envs: tuple[str, ...] | None = None,
     base: TrainConfig | None = None,
-) -> dict[str, dict[str, float]]:
-    """Run (or finish) every unit, then write the figures, summary.csv and REPORT.md under ``out``."""
-    out, runs_dir = Path(out), Path(runs_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    units = hopper_units(seeds, total_steps, runs_dir, env, base)
+    methods: tuple[str, ...] | None = None,
+) -> dict[str, dict[str, dict[str, float]]] | None:
+    """Run (or finish) every unit of ``task``, then write figures, summary.csv and REPORT.md.
+
+    With one env the outputs go in ``out``; with several, in ``out/<env>``. Returns per env the
+    per-method statistics. ``methods`` runs only those methods (to spread a study over several
+    invocations); the outputs are written once every method's runs are done.
+    """
+    spec = TASKS[task]
+    unknown = set(methods or ()) - set(spec.methods)
+    if unknown:
+        raise ConfigError("methods", sorted(unknown), f"must be among {', '.join(spec.methods)}")
+    total_steps = total_steps or spec.total_steps
+    out = Path(out or f"results/{task}")
+    runs_dir = Path(runs_dir or f"runs/reproduce-{task}")
+    envs = envs or spec.envs
+    base = base or spec.base
+    many = len(envs) > 1
+    units = {
+        env: task_units(spec.methods, seeds, total_steps, runs_dir / env if many else runs_dir, env, base)
+        for env in envs
+    }
     t0 = time.time()
-    run_units(units, workers or os.cpu_count() or 1)
-    for u in units:
-        shutil.copy(u.run_dir / "metrics.csv", out / f"{u.method}_seed{u.seed}.csv")
-    command = f"proxrl reproduce hopper --seeds {seeds} --total-steps {total_steps} --out {out}"
-    return summarize(out, list(HOPPER_METHODS), seeds, env, command, time.time() - t0)
+    chosen = [u for us in units.values() for u in us if methods is None or u.method in methods]
+    run_units(chosen, workers or os.cpu_count() or 1)
+    wall = time.time() - t0
+    if methods is not None and any(unit_status(u) != "done" for us in units.values() for u in us):
+        return None
+    command = f"proxrl reproduce {task} --seeds {seeds} --total-steps {total_steps} --out {out}"
+    results = {}
+    for env, us in units.items():
+        env_out = out / env if many else out
+        env_out.mkdir(parents=True, exist_ok=True)
+        for u in us:
+            shutil.copy(u.run_dir / "metrics.csv", env_out / f"{u.method}_seed{u.seed}.csv")
+        results[env] = summarize(env_out, list(spec.methods), seeds, env, command, wall)
+    if many:
+        lines = [f"# Reproduction: {task}", "", f"Command: `{command}`", ""]
+        lines += [f"- [{env}]({env}/REPORT.md)" for env in envs]
+        (out / "REPORT.md").write_text("\n".join(lines) + "\n")
+    return results
+
+
+def reproduce_hopper(seeds: int = 10, total_steps: int = 1_000_000, **kw: Any) -> dict[str, dict[str, float]]:
+    """``proxrl reproduce hopper``; keyword ``env`` runs the same study on another env."""
+    env = kw.pop("env", "Hopper-v5")
+    return reproduce("hopper", seeds, total_steps, envs=(env,), **kw)[env]
 
 
 def _method_stats(runs: list[dict[str, np.ndarray]], edges: np.ndarray, window: int) -> dict[str, float]:
@@ -104,8 +181,8 @@ def _method_stats(runs: list[dict[str, np.ndarray]], edges: np.ndarray, window: 
         "auc": float(np.mean([area_under_curve(c) for c in curves])),
         "collapses": int(sum(collapsed(c) for c in curves)),
         "final_entropy": float(np.mean([last(m, "entropy") for m in runs])),
-        "final_log_std": float(np.mean([last(m, "log_std") for m in runs])),
-        "initial_log_std": float(np.mean([m["log_std"][0] for m in runs])),
+        "final_log_std": float(np.mean([last(m, "log_std") for m in runs])) if "log_std" in runs[0] else np.nan,
+        "initial_log_std": float(np.mean([m["log_std"][0] for m in runs])) if "log_std" in runs[0] else np.nan,
     }
 
 
@@ -150,14 +227,25 @@ def summarize(
         bin_steps,
     )
     bonus = {m: groups[m] for m in methods if m == "ppo" or m.startswith("ppo-ent")}
-    plot_metric(
-        bonus,
-        "log_std",
-        out / "fig3_entropy_bonus.png",
-        "mean log-std of the policy",
-        f"{env}: entropy bonus vs none (mean log-std)",
-        bin_steps,
-    )
+    if "log_std" in groups["ppo"][0]:
+        plot_metric(
+            bonus,
+            "log_std",
+            out / "fig3_entropy_bonus.png",
+            "mean log-std of the policy",
+            f"{env}: entropy bonus vs none (mean log-std)",
+            bin_steps,
+        )
+    else:  # a Categorical policy has no std: show the bonus runs' entropy against PC-PPO's
+        bonus |= {m: groups[m] for m in methods if m.startswith("pc-")}
+        plot_metric(
+            bonus,
+            "entropy",
+            out / "fig3_entropy_bonus.png",
+            "policy entropy",
+            f"{env}: entropy bonus vs PC-PPO",
+            bin_steps,
+        )
 
     cols = list(next(iter(stats.values())))
     with open(out / "summary.csv", "w") as fh:
@@ -165,7 +253,8 @@ def summarize(
         for m, s in stats.items():
             fh.write(m + "," + ",".join(f"{s[c]:.4g}" for c in cols) + "\n")
 
-    claims = _claims(groups, stats, window)
+    gaussian = "log_std" in groups["ppo"][0]
+    claims = _claims(groups, stats, window) if gaussian else _discrete_claims(groups, stats, window)
     lines = [
         f"# Reproduction of the paper's empirical study on {env}",
         "",
@@ -194,6 +283,40 @@ def summarize(
     lines += ["", "![reward](fig1_reward.png)", "![entropy](fig2_entropy.png)", "![bonus](fig3_entropy_bonus.png)"]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
     return stats
+
+
+def _finals(runs: list, window: int) -> np.ndarray:
+    return np.array([final_return(m["global_step"], m["episodic_return"], window) for m in runs])
+
+
+def _discrete_claims(groups: dict, stats: dict, window: int) -> list[tuple[str, str, str]]:
+    """The paper's preliminary finite-action claim: entropy bonus and PC-PPO perform similarly."""
+    b, c = stats["ppo-ent0.01"], stats["pc-ppo"]
+    lo, hi = bootstrap_diff_ci(_finals(groups["pc-ppo"], window), _finals(groups["ppo-ent0.01"], window))
+    scale = max(abs(b["final_mean"]), abs(c["final_mean"]), 1e-8)
+    similar = lo <= 0 <= hi
+    out = [
+        (
+            "an entropy bonus and PC-PPO (entropy) reach similar reward in a finite action space",
+            "held" if similar else "not held (the 95% CI of the difference excludes 0)",
+            f"final return PC-PPO {c['final_mean']:.1f} vs bonus {b['final_mean']:.1f}; difference 95% CI "
+            f"[{lo:.1f}, {hi:.1f}] (width {(hi - lo) / scale:.0%} of the return)",
+        )
+    ]
+    ent = lambda runs: np.array(  # noqa: E731
+        [float(np.nanmean(m["entropy"][m["global_step"] > m["global_step"].max() - window])) for m in runs]
+    )
+    for name, label in (("ppo-ent0.01", "the entropy bonus"), ("pc-ppo", "PC-PPO")):
+        lo, hi = bootstrap_diff_ci(ent(groups[name]), ent(groups["ppo"]))
+        out.append(
+            (
+                f"{label} keeps more entropy than PPO",
+                _verdict(lo, hi),
+                f"final entropy {stats[name]['final_entropy']:.3f} vs PPO {stats['ppo']['final_entropy']:.3f}; "
+                f"difference 95% CI [{lo:.3f}, {hi:.3f}]",
+            )
+        )
+    return out
 
 
 def _claims(groups: dict, stats: dict, window: int) -> list[tuple[str, str, str]]:

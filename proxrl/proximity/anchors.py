@@ -55,8 +55,9 @@ def debiased_statistic(decay: float, state: AnchorState, current: Any) -> Any:
     """f~ = m / (1 - decay^n); before any update (n = 0) the current statistic itself."""
     n = state.count.astype(jnp.float32)
     scale = 1.0 - jnp.asarray(decay, jnp.float32) ** n
-    return jax.tree.map(
+    value = jax.tree.map(
         lambda m, c: jnp.where(state.count > 0, m / jnp.where(state.count > 0, scale, 1.0), c),
         state.stat,
-        jax.lax.stop_gradient(current),
+        current,
     )
+    return jax.lax.stop_gradient(value)

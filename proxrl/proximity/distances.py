@@ -45,23 +45,28 @@ def squared(a: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.mean((a - b) ** 2)
 
 
+def _abs(x: jax.Array) -> jax.Array:
+    """|x| with derivative sign(x), i.e. 0 at x = 0 (jnp.abs has derivative 1 there)."""
+    return x * jax.lax.stop_gradient(jnp.sign(x))
+
+
 @_register("absolute")
 def absolute(a: jax.Array, b: jax.Array) -> jax.Array:
     """d(a, b) = mean |a - b|."""
-    return jnp.mean(jnp.abs(a - b))
+    return jnp.mean(_abs(a - b))
 
 
 @_register("huber")
 def huber(a: jax.Array, b: jax.Array, delta: float = 1.0) -> jax.Array:
     """d(a, b) = mean h(a - b), h(x) = x^2/2 for |x| <= delta, delta (|x| - delta/2) beyond."""
-    x = jnp.abs(a - b)
+    x = _abs(a - b)
     return jnp.mean(jnp.where(x <= delta, 0.5 * x**2, delta * (x - 0.5 * delta)))
 
 
 @_register("inverse_huber")
 def inverse_huber(a: jax.Array, b: jax.Array) -> jax.Array:
     """d(a, b) = mean g(a - b), g(x) = |x| for |x| <= 1, x^2/2 + 1/2 beyond (proximity VI's choice)."""
-    x = jnp.abs(a - b)
+    x = _abs(a - b)
     return jnp.mean(jnp.where(x <= 1.0, x, 0.5 * x**2 + 0.5))
 
 

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from proxrl.config import ExactConfig
 from proxrl.proximity import advance_anchors, proximity_penalty
 from proxrl.updates.common import StepContext, preconditioner
 
@@ -58,7 +59,7 @@ def exact_step(
     ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
 ) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
     """theta_{t+1} = prox step of Algorithm 1 from theta_t + noise; then advance the anchors."""
-    ecfg = ctx.constraints[0].cfg.exact
+    ecfg = ctx.constraints[0].cfg.exact if ctx.constraints else ExactConfig()
     (loss, metrics), grads = jax.value_and_grad(ctx.loss_fn, has_aux=True)(params, batch)
     updates, opt_state = ctx.tx.update(grads, opt_state, params)
     z = optax.apply_updates(params, updates)
