@@ -41,11 +41,11 @@ def main() -> None:
     args = p.parse_args()
 
     load_before = loadavg()
+    import importlib
+
     import gymnasium
     import jax
     import mujoco
-
-    import importlib
 
     import proxrl
 
@@ -85,10 +85,12 @@ def main() -> None:
     t_imports = time.perf_counter() - T_PROCESS
     times: list[float] = []  # row['charts/time'] at the end of each iteration
     walls: list[float] = []  # perf_counter at the callback
+    cpus: list[float] = []  # process CPU time (all threads) at the callback
 
     def callback(iteration: int, row: dict[str, float]) -> None:
         times.append(float(row["charts/time"]))
         walls.append(time.perf_counter())
+        cpus.append(time.process_time())
 
     t0 = time.perf_counter()
     ptrain.train(cfg, callback=callback)
@@ -115,6 +117,9 @@ def main() -> None:
         "steps": steps,
         "sps": (steps - batch) / steady_wall if n_iter > 1 else float("nan"),
         "sps_incl_compile": steps / times[-1],
+        "cpu_s": cpus[-1] - cpus[0],  # CPU seconds of iterations 2..n, all threads
+        "sps_cpu": (steps - batch) / (cpus[-1] - cpus[0]) if n_iter > 1 else float("nan"),
+        "cores_used": (cpus[-1] - cpus[0]) / steady_wall if n_iter > 1 else float("nan"),
         "wall_s": times[-1],
         "train_call_s": t1 - t0,
         "first_iter_s": times[0],
@@ -125,6 +130,7 @@ def main() -> None:
         "process_s": t1 - T_PROCESS,
         "peak_rss_mib": peak_rss_mib(),
         "loadavg_before": load_before,
+        "proxrl_file": proxrl.__file__,
         "versions": {
             "proxrl": proxrl.__version__,
             "jax": jax.__version__,

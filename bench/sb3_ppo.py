@@ -77,9 +77,9 @@ def main() -> None:
         verbose=0,
     )
     cb = Phases()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=args.steps, callback=cb)
-    t1 = time.perf_counter()
+    t1, cpu = time.perf_counter(), time.process_time() - c0
     env.close()
 
     rollout_s = update_s = 0.0
@@ -103,6 +103,9 @@ def main() -> None:
             "steps": steps,
             "wall_s": wall,
             "sps": steps / wall,
+            "cpu_s": cpu,
+            "sps_cpu": steps / cpu,
+            "cores_used": cpu / wall,
             "rollout_s": rollout_s,
             "update_s": update_s,
             "import_s": t_imports,

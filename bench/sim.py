@@ -28,6 +28,7 @@ def main() -> None:
 
     import numpy as np
 
+    import proxrl
     from proxrl.envs import make_vec_env
 
     load_before = loadavg()
@@ -38,11 +39,11 @@ def main() -> None:
     actions = rng.uniform(space.low, space.high, size=(n_calls, args.num_envs) + space.shape).astype(space.dtype)
     envs.reset(seed=args.seed)
     episodes = 0
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for i in range(n_calls):
         _, _, term, trunc, _ = envs.step(actions[i])
         episodes += int(np.count_nonzero(term | trunc))
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     envs.close()
     steps = n_calls * args.num_envs
     emit(
@@ -54,10 +55,14 @@ def main() -> None:
             "steps": steps,
             "wall_s": wall,
             "sps": steps / wall,
+            "cpu_s": cpu,
+            "sps_cpu": steps / cpu,
+            "cores_used": cpu / wall,
             "episodes": episodes,
             "mean_episode_len": steps / max(episodes, 1),
             "peak_rss_mib": peak_rss_mib(),
             "loadavg_before": load_before,
+            "proxrl_file": proxrl.__file__,
         }
     )
 

@@ -1,4 +1,4 @@
-"""The diagonal Gaussian of proxrl.distributions against scipy, closed forms and sampling estimates.
+"""proxrl.distributions (diagonal Gaussian, Categorical) against scipy, closed forms and sampling estimates.
 
 Monte-Carlo checks use a fixed key (deterministic) and a tolerance of 5 standard errors of the
 estimate, the standard error being measured from the same samples: a correct formula fails with
@@ -12,7 +12,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from proxrl.distributions import gaussian_entropy, gaussian_kl, gaussian_log_prob, gaussian_sample
+from proxrl.distributions import (
+    categorical_entropy,
+    categorical_kl,
+    categorical_log_prob,
+    gaussian_entropy,
+    gaussian_kl,
+    gaussian_log_prob,
+    gaussian_sample,
+)
 
 N_SAMPLES = 200_000
 N_SE = 5.0
@@ -138,3 +146,39 @@ def test_kl_matches_monte_carlo_estimate(swap):
     kl_reverse = float(gaussian_kl(mu_q, ls_q, mu_p, ls_p))
     se = log_ratio.std(ddof=1) / np.sqrt(N_SAMPLES)
     assert abs(kl - kl_reverse) > 20 * se
+
+
+# ---------------------------------------------------------------------------------------------
+# Categorical (logits)
+
+LOGITS = np.array([[0.5, -1.0, 2.0, 0.0], [3.0, 3.0, -2.0, 1.0]], np.float32)
+
+
+def _softmax(z):
+    e = np.exp(z - z.max(-1, keepdims=True))
+    return e / e.sum(-1, keepdims=True)
+
+
+def test_categorical_log_prob_is_log_softmax_at_the_action():
+    p = _softmax(LOGITS.astype(np.float64))
+    a = np.array([2, 3])
+    got = np.asarray(categorical_log_prob(jnp.asarray(LOGITS), jnp.asarray(a)))
+    np.testing.assert_allclose(got, np.log(p[[0, 1], a]), rtol=1e-6)
+    # invariant to a constant shift of the logits
+    shifted = categorical_log_prob(jnp.asarray(LOGITS + 7.0), jnp.asarray(a))
+    np.testing.assert_allclose(np.asarray(shifted), got, rtol=1e-6)
+
+
+def test_categorical_entropy_and_kl_match_scipy():
+    p = _softmax(LOGITS.astype(np.float64))
+    q_logits = LOGITS[::-1].copy()
+    q = _softmax(q_logits.astype(np.float64))
+    np.testing.assert_allclose(
+        np.asarray(categorical_entropy(jnp.asarray(LOGITS))), stats.entropy(p, axis=-1), rtol=1e-6
+    )
+    kl = np.asarray(categorical_kl(jnp.asarray(LOGITS), jnp.asarray(q_logits)))
+    np.testing.assert_allclose(kl, stats.entropy(p, q, axis=-1), rtol=1e-5)
+    assert np.all(kl > 0.1)
+    np.testing.assert_allclose(np.asarray(categorical_kl(jnp.asarray(LOGITS), jnp.asarray(LOGITS))), 0.0, atol=1e-7)
+    # uniform logits: the maximum entropy log(4)
+    assert float(categorical_entropy(jnp.zeros(4))) == pytest.approx(np.log(4.0), rel=1e-6)

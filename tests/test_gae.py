@@ -124,7 +124,9 @@ def test_envs_are_independent_columns():
     rewards, values, dones, last_value = _random_rollout(1)
     adv, _ = _gae(rewards, values, dones, last_value, 0.99, 0.95)
     for n in range(rewards.shape[1]):
-        col, _ = _gae(rewards[:, n : n + 1], values[:, n : n + 1], dones[:, n : n + 1], last_value[n : n + 1], 0.99, 0.95)
+        col, _ = _gae(
+            rewards[:, n : n + 1], values[:, n : n + 1], dones[:, n : n + 1], last_value[n : n + 1], 0.99, 0.95
+        )
         np.testing.assert_allclose(adv[:, n], col[:, 0], rtol=1e-6, atol=1e-6)
     # and changing one env's data leaves the others untouched
     rewards2 = rewards.copy()
@@ -165,9 +167,7 @@ def test_make_update_bootstraps_truncated_steps_from_the_final_observation():
     0.5 * mean over the whole batch of (V(s) - R)^2 = 0.5 * mean(A^2): it pins the advantages that
     ``prepare`` computed, which must include r + gamma V(final_obs) on truncated steps only."""
     T, N, obs_dim, act_dim, gamma, lam = 8, 2, 3, 2, 0.9, 0.8
-    ppo = PPOConfig(
-        num_steps=T, num_minibatches=2, num_epochs=2, learning_rate=0.0, anneal_lr=False, clip_vloss=False
-    )
+    ppo = PPOConfig(num_steps=T, num_minibatches=2, num_epochs=2, learning_rate=0.0, anneal_lr=False, clip_vloss=False)
     cfg = TrainConfig(algo="ppo", num_envs=N, total_steps=T * N, ppo=ppo, policy=PolicyConfig(hidden_sizes=(16,)))
     model, ctx, learner = build_learner(cfg, obs_dim, act_dim)
     rng = np.random.default_rng(5)
