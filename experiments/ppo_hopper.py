@@ -2,47 +2,55 @@
 
     .venv/bin/python experiments/ppo_hopper.py --seeds 5 --total-steps 1000000 --workers 2
 
-Each run is ``proxrl train`` in its own process (``--workers`` at a time); finished runs are skipped,
-so the script can be killed and restarted. Writes under ``--out``: one CSV per run, summary.csv,
+Each run is a resumable unit (``proxrl.experiments.runset``) in its own process (``--workers`` at a
+time): killed and restarted, the script skips finished runs and resumes the others. The 8x256 PPO
+and PC-PPO runs live in runs/reproduce-hopper and are shared with ``proxrl reproduce hopper``.
+Writes under ``--out``: one CSV per run, summary.csv,
 curves.png and REPORT.md (final return = mean episodic return over the last 100k steps).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import platform
 import shutil
-import subprocess
-import sys
-import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from proxrl.analysis import binned_curve, bootstrap_ci, final_return, iqm, read_metrics
+from proxrl.config import TrainConfig
+from proxrl.experiments.runset import Unit, run_units, unit_status
 
+R = dataclasses.replace
+
+# variant -> (name of its run in the shared runs folder, change of the default config). The 8x256
+# PPO and PC-PPO runs are the same runs as `proxrl reproduce hopper`'s "ppo" and "pc-ppo".
 VARIANTS = {
-    "ppo_8x256": ["--algo", "ppo", "--num-envs", "8", "--ppo.num-steps", "256"],
-    "ppo_1x2048": ["--algo", "ppo", "--num-envs", "1", "--ppo.num-steps", "2048"],
-    "pc-ppo_8x256": ["--algo", "pc-ppo", "--num-envs", "8", "--ppo.num-steps", "256"],
+    "ppo_8x256": ("ppo", lambda c: R(c, algo="ppo")),
+    "ppo_1x2048": ("ppo_1x2048", lambda c: R(c, algo="ppo", num_envs=1, ppo=R(c.ppo, num_steps=2048))),
+    "pc-ppo_8x256": ("pc-ppo", lambda c: R(c, algo="pc-ppo")),
 }
 
 
-def run_one(name: str, seed: int, args: argparse.Namespace) -> str:
-    out_csv = Path(args.out) / f"{name}_seed{seed}.csv"
-    if out_csv.exists():
-        return f"{out_csv.name}: done before"
-    run_dir = Path(args.runs) / f"{name}_seed{seed}"
-    shutil.rmtree(run_dir, ignore_errors=True)
-    cmd = [sys.executable, "-m", "proxrl.cli", "train", "--env", args.env, "--seed", str(seed)]
-    cmd += ["--total-steps", str(args.total_steps), "--run-dir", str(run_dir), "--no-progress", "--no-tensorboard"]
-    cmd += VARIANTS[name]
-    t = time.time()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-    shutil.copy(run_dir / "metrics.csv", out_csv)
-    return f"{out_csv.name}: {time.time() - t:.0f} s"
+def units(args: argparse.Namespace, seeds: range) -> list[Unit]:
+    out = []
+    for seed in seeds:
+        for variant in args.variants:
+            name, change = VARIANTS[variant]
+            cfg = R(
+                change(TrainConfig()),
+                env=args.env,
+                seed=seed,
+                total_steps=args.total_steps,
+                run_dir=str(Path(args.runs) / f"{name}_seed{seed}"),
+                progress=False,
+                tensorboard=False,
+            )
+            out.append(Unit(variant, seed, cfg))
+    return out
 
 
 def summarize(args: argparse.Namespace) -> None:
@@ -55,7 +63,7 @@ def summarize(args: argparse.Namespace) -> None:
     edges = np.arange(0, args.total_steps + 1, 50_000)
     rows, lines = [], []
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for name in VARIANTS:
+    for name in args.variants:
         finals, curves = [], []
         for seed in range(args.seeds):
             p = out / f"{name}_seed{seed}.csv"
@@ -124,15 +132,16 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS))
     ap.add_argument("--out", default="results/ppo_hopper")
-    ap.add_argument("--runs", default="runs/ppo_hopper")
+    ap.add_argument("--runs", default="runs/reproduce-hopper")
     ap.add_argument("--summary-only", action="store_true")
     args = ap.parse_args()
     Path(args.out).mkdir(parents=True, exist_ok=True)
+    todo = units(args, range(args.seeds))
     if not args.summary_only:
-        jobs = [(n, s) for s in range(args.seeds) for n in args.variants]
-        with ThreadPoolExecutor(args.workers) as pool:
-            for msg in pool.map(lambda j: run_one(j[0], j[1], args), jobs):
-                print(msg, flush=True)
+        run_units(todo, args.workers)
+    for u in todo:
+        if unit_status(u) == "done":
+            shutil.copy(u.run_dir / "metrics.csv", Path(args.out) / f"{u.method}_seed{u.seed}.csv")
     summarize(args)
 
 
