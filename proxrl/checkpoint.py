@@ -97,10 +97,12 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
         meta = json.loads(payload["meta"])
     except (KeyError, TypeError, json.JSONDecodeError) as e:
         raise CheckpointError(f"{path} has unreadable metadata ({e})") from None
-    for key in ("learner", "normalizer", "loop"):
+    for key in ("learner", "normalizer"):
         if not isinstance(payload.get(key), dict):
             raise CheckpointError(f"{path} has no {key!r} section")
-    return {"meta": meta, "learner": payload["learner"], "normalizer": payload["normalizer"], "loop": payload["loop"]}
+    # "loop" (rollout state for exact resume) is absent from checkpoints of proxrl before resume existed
+    loop = payload.get("loop") if isinstance(payload.get("loop"), dict) else None
+    return {"meta": meta, "learner": payload["learner"], "normalizer": payload["normalizer"], "loop": loop}
 
 
 def restore_learner(template: Any, state: Any, path: Path | str = "checkpoint") -> Any:

@@ -211,6 +211,8 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
         learner = restore_learner(learner, ck["learner"], path)
         normalizer.load_state_dict(ck["normalizer"])
         loop = ck["loop"]
+        if loop is None:
+            raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot be resumed")
         global_step, start_iteration = int(loop["global_step"]), int(loop["iteration"])
         elapsed_before = float(loop["elapsed"])
         if ck["meta"].get("env_states") is not None:

@@ -53,7 +53,8 @@ class ConstraintState(NamedTuple):
 def build_constraints(configs: Sequence[ConstraintConfig], model: Any) -> tuple[Constraint, ...]:
     """Validate ``configs`` against ``model`` and build the constraints; names are the statistics'.
 
-    A constraint with k = 0 and a constant schedule is inactive and left out (so that k = 0 is
+    A constraint whose k is 0 for ever (k = 0 and any schedule but a linear one to k_final > 0)
+    is inactive and left out (so that k = 0 is
     the plain algorithm bit for bit: even an unused penalty changes how XLA compiles the update).
     """
     out = []
@@ -69,8 +70,8 @@ def build_constraints(configs: Sequence[ConstraintConfig], model: Any) -> tuple[
                 f"is defined only for Gaussian policies; this policy is {model.kind} "
                 "(use entropy, distribution or value)",
             )
-        if c.k == 0 and c.magnitude == "constant":
-            continue
+        if c.k == 0 and (c.magnitude != "linear" or c.k_final == 0):
+            continue  # k stays 0 for ever: the constraint is inactive
         n = seen.get(c.statistic, 0)
         seen[c.statistic] = n + 1
         name = c.statistic if n == 0 else f"{c.statistic}_{n}"

@@ -51,7 +51,7 @@ def proximal_solve(
         _, i, change = carry
         return (i < max_steps) & (change > tol)
 
-    init = (theta0, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, jnp.float32))
+    init = (theta0, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, jax.tree.leaves(theta0)[0].dtype))
     return jax.lax.while_loop(cond, body, init)
 
 
