@@ -2,14 +2,14 @@
 
 Each unit is one :class:`~proxrl.config.TrainConfig` with its own run directory. A unit whose
 directory holds a final checkpoint of the same configuration is skipped; one with an earlier
-checkpoint is resumed from it; any other is started afresh. Killed and restarted, a run set
+checkpoint is resumed from it; any other is started afresh (a directory holding something else is
+renamed ``<name>.replaced-<time>``, never deleted). Killed and restarted, a run set
 therefore does no run twice and loses at most the work since each run's last checkpoint.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -65,7 +65,9 @@ def _run_one(unit: Unit) -> tuple[Unit, str, float]:
     if status == "done":
         return unit, "skipped (done)", 0.0
     if status == "new" and unit.run_dir.exists():
-        shutil.rmtree(unit.run_dir)
+        # a directory holding something else (another config, an unreadable checkpoint) is kept aside
+        aside = unit.run_dir.with_name(f"{unit.run_dir.name}.replaced-{time.strftime('%Y%m%d-%H%M%S')}")
+        unit.run_dir.rename(aside)
     unit.run_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
         json.dump({"config": to_dict(unit.config), "resume": status == "partial"}, fh)
