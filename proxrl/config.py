@@ -179,6 +179,9 @@ class TrainConfig:
     """Write a checkpoint every N iterations (and at the end); 0 only at the end."""
     keep_checkpoints: int = 3
     """Number of most recent checkpoints kept."""
+    nonfinite: Literal["stop", "skip"] = "stop"
+    """A non-finite loss or gradient: stop (ModelError; the last checkpoint is the last good state) or
+    skip that update and count it (losses/nonfinite is the fraction skipped)."""
     tensorboard: bool = True
     """Write TensorBoard event files."""
     progress: bool = True
@@ -310,6 +313,7 @@ def validate(cfg: TrainConfig) -> None:
     if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
         raise ConfigError("checkpoint_every", cfg.checkpoint_every, "must be an integer >= 0")
     _positive("keep_checkpoints", cfg.keep_checkpoints, integer=True)
+    _choice("nonfinite", cfg.nonfinite, ("stop", "skip"))
     for i, c in enumerate(cfg.constraints()):
         validate_constraint(c, "proximity" if i == 0 else f"extra_constraints[{i - 1}]")
     updates = {c.update for c in cfg.constraints()}

@@ -18,7 +18,7 @@ import numpy as np
 
 from proxrl.config import ConfigError, closest
 
-__all__ = ["make_vec_env", "check_spaces", "RunningMeanStd", "Normalizer", "EnvError"]
+__all__ = ["make_vec_env", "check_spaces", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
 
 
 class EnvError(ValueError):
@@ -70,10 +70,48 @@ def make_vec_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
     )
     try:
         check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
-    except ConfigError:
+        probe_env(env_id, envs)
+    except (ConfigError, EnvError):
         envs.close()
         raise
     return envs
+
+
+def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
+    """One reset and one random step of the first sub-env, checked against the declared spaces
+    (training resets again with its seed).
+
+    Raises :class:`EnvError` naming the env and what is wrong, instead of an error from deep inside
+    Gymnasium or a silent NaN run later.
+    """
+    env = envs.envs[0] if hasattr(envs, "envs") else None
+    if env is None:
+        return
+    space = env.observation_space
+    try:
+        obs, _ = env.reset(seed=0)
+        out = env.step(env.action_space.sample())
+    except Exception as e:  # noqa: BLE001 - any failure here is the environment's
+        raise EnvError(f"environment {env_id} failed its first reset/step: {type(e).__name__}: {e}") from e
+    if not isinstance(out, tuple) or len(out) != 5:
+        n = len(out) if isinstance(out, tuple) else type(out).__name__
+        raise EnvError(f"environment {env_id}: step returned {n} values; Gymnasium's API needs 5")
+    for what, o in (("reset", obs), ("step", out[0])):
+        o = np.asarray(o)
+        if o.shape != space.shape:
+            raise EnvError(
+                f"environment {env_id}: {what} returned observations of shape {o.shape}, "
+                f"but its observation space declares {space.shape}"
+            )
+        if not np.issubdtype(o.dtype, np.number):
+            raise EnvError(f"environment {env_id}: {what} returned observations of dtype {o.dtype}; numbers needed")
+        if not np.isfinite(o).all():
+            raise EnvError(f"environment {env_id}: {what} returned a non-finite observation (env 0, step 0)")
+    reward = np.asarray(out[1])
+    if reward.shape != () or not np.issubdtype(reward.dtype, np.number):
+        raise EnvError(f"environment {env_id}: step returned reward {out[1]!r}; a number is needed")
+    if not np.isfinite(reward):
+        raise EnvError(f"environment {env_id}: step returned a non-finite reward {out[1]}")
 
 
 @dataclass

@@ -86,7 +86,7 @@ def build_learner(
     def loss_fn(params: Any, batch: Any) -> Any:
         return ppo_loss(model, params, batch, ppo_cfg)
 
-    ctx = StepContext(model, loss_fn, tx, cfg.ppo, schedule, constraints)
+    ctx = StepContext(model, loss_fn, tx, cfg.ppo, schedule, constraints, cfg.nonfinite)
     key = jax.random.PRNGKey(cfg.seed)
     k_init, k_learner = jax.random.split(key)
     params = model.init(k_init)
@@ -259,6 +259,8 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             for t in range(T):
                 obs_buf[t] = obs
                 a = np.asarray(act(model, params, obs, noise[t]))
+                if continuous and not np.isfinite(a).all():
+                    raise ModelError(f"the policy produced a non-finite action at iteration {it + 1}, step {t}")
                 act_buf[t] = a
                 raw, reward, term, trunc, info = envs.step(np.clip(a, low, high) if continuous else a)
                 global_step += N
@@ -281,10 +283,12 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             rollout = Rollout(obs_buf, act_buf, rew_buf, done_buf, trunc_buf, final_buf, obs)
             learner, metrics = update(learner, rollout)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            if not math.isfinite(metrics["losses/total"]):
+            if cfg.nonfinite == "stop" and (
+                metrics["losses/nonfinite"] > 0 or not math.isfinite(metrics["losses/total"])
+            ):
                 raise ModelError(
-                    f"the model produced a non-finite loss at iteration {it + 1}: {metrics['losses/total']} "
-                    "(the last checkpoint on disk is the last good state)"
+                    f"the model produced a non-finite loss or gradient at iteration {it + 1} "
+                    f"(loss {metrics['losses/total']}); the last checkpoint on disk is the last good state"
                 )
             recent.extend(ep_returns)
             elapsed = time.perf_counter() - start
@@ -346,14 +350,16 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
 def _check_finite_obs(obs: np.ndarray, step: int) -> None:
     if not np.isfinite(obs).all():
         env_idx = int(np.argwhere(~np.isfinite(obs))[0][0])
-        raise EnvError(f"the environment returned a non-finite observation (env {env_idx}, step {step})")
+        raise EnvError(f"the environment returned a non-finite observation (env {env_idx}, global step {step})")
 
 
 def _check_finite_step(obs: np.ndarray, reward: np.ndarray, step: int) -> None:
     _check_finite_obs(obs, step)
     if not np.isfinite(reward).all():
         env_idx = int(np.flatnonzero(~np.isfinite(reward))[0])
-        raise EnvError(f"the environment returned a non-finite reward {reward[env_idx]} (env {env_idx}, step {step})")
+        raise EnvError(
+            f"the environment returned a non-finite reward {reward[env_idx]} (env {env_idx}, global step {step})"
+        )
 
 
 class _Progress:

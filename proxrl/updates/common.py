@@ -13,7 +13,7 @@ import optax
 from proxrl.config import PPOConfig
 from proxrl.proximity import Constraint
 
-__all__ = ["StepContext", "make_optimizer", "learning_rate_schedule", "preconditioner"]
+__all__ = ["StepContext", "guard_nonfinite", "make_optimizer", "learning_rate_schedule", "preconditioner"]
 
 ADAM_B2 = 0.999
 
@@ -28,6 +28,19 @@ class StepContext:
     ppo: PPOConfig
     schedule: Callable[[jax.Array], jax.Array]
     constraints: Sequence[Constraint]
+    nonfinite: str = "stop"
+
+
+def guard_nonfinite(
+    ctx: StepContext, loss: jax.Array, grads: Any, new: tuple[Any, Any], old: tuple[Any, Any]
+) -> tuple[tuple[Any, Any], jax.Array]:
+    """With ``nonfinite='skip'``, keep ``old`` (params, opt_state) when the loss or a gradient is not
+    finite; returns the chosen pair and 1.0 if the update was skipped (else 0.0)."""
+    finite = jnp.isfinite(loss) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree.leaves(grads)]))
+    if ctx.nonfinite != "skip":
+        return new, 1.0 - finite.astype(jnp.float32)
+    chosen = jax.tree.map(lambda n, o: jnp.where(finite, n, o), new, old)
+    return chosen, 1.0 - finite.astype(jnp.float32)
 
 
 def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterations: int) -> optax.Schedule:

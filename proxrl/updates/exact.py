@@ -26,7 +26,7 @@ import optax
 
 from proxrl.config import ExactConfig
 from proxrl.proximity import advance_anchors, proximity_penalty
-from proxrl.updates.common import StepContext, preconditioner
+from proxrl.updates.common import StepContext, guard_nonfinite, preconditioner
 
 __all__ = ["exact_step", "proximal_solve"]
 
@@ -61,9 +61,9 @@ def exact_step(
     """theta_{t+1} = prox step of Algorithm 1 from theta_t + noise; then advance the anchors."""
     ecfg = ctx.constraints[0].cfg.exact if ctx.constraints else ExactConfig()
     (loss, metrics), grads = jax.value_and_grad(ctx.loss_fn, has_aux=True)(params, batch)
-    updates, opt_state = ctx.tx.update(grads, opt_state, params)
+    updates, new_opt_state = ctx.tx.update(grads, opt_state, params)
     z = optax.apply_updates(params, updates)
-    precond = preconditioner(opt_state, ctx.ppo, ctx.schedule, params)
+    precond = preconditioner(new_opt_state, ctx.ppo, ctx.schedule, params)
     leaves, treedef = jax.tree.flatten(params)
     keys = jax.random.split(key, len(leaves))
     noise = [ecfg.noise * jax.random.normal(k, p.shape, p.dtype) for k, p in zip(keys, leaves, strict=True)]
@@ -74,10 +74,16 @@ def exact_step(
 
     new_params, steps, change = proximal_solve(penalty_fn, z, precond, theta0, ecfg.step_size, ecfg.tol, ecfg.max_steps)
     penalty, pmetrics, stats = proximity_penalty(ctx.constraints, cstates, ctx.model, params, batch.obs)
+    total = loss + penalty
+    finite_in = jnp.where(jnp.isfinite(optax.tree.norm(new_params)), total, jnp.nan)
+    (new_params, opt_state), bad = guard_nonfinite(
+        ctx, finite_in, grads, (new_params, new_opt_state), (params, opt_state)
+    )
     cstates = advance_anchors(ctx.constraints, cstates, new_params, stats, "step")
     metrics = metrics | pmetrics
     metrics |= {
-        "losses/total": loss + penalty,
+        "losses/total": total,
+        "losses/nonfinite": bad,
         "losses/grad_norm": optax.tree.norm(grads),
         "proximity/inner_steps": steps.astype(jnp.float32),
         "proximity/inner_change": change,

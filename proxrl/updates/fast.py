@@ -13,7 +13,7 @@ import jax
 import optax
 
 from proxrl.proximity import advance_anchors, proximity_penalty
-from proxrl.updates.common import StepContext
+from proxrl.updates.common import StepContext, guard_nonfinite
 
 __all__ = ["fast_step", "fast_objective"]
 
@@ -33,8 +33,9 @@ def fast_step(
     (total, (metrics, stats)), grads = jax.value_and_grad(fast_objective, argnums=1, has_aux=True)(
         ctx, params, cstates, batch
     )
-    updates, opt_state = ctx.tx.update(grads, opt_state, params)
+    updates, new_opt_state = ctx.tx.update(grads, opt_state, params)
     new_params = optax.apply_updates(params, updates)
+    (new_params, opt_state), bad = guard_nonfinite(ctx, total, grads, (new_params, new_opt_state), (params, opt_state))
     cstates = advance_anchors(ctx.constraints, cstates, new_params, stats, "step")
-    metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.tree.norm(grads)}
+    metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.tree.norm(grads), "losses/nonfinite": bad}
     return new_params, opt_state, cstates, metrics
