@@ -84,8 +84,8 @@ class PPOConfig:
     """Global gradient-norm clip."""
     norm_adv: bool = True
     """Normalise advantages per minibatch."""
-    optimizer: Literal["adam", "sgd"] = "adam"
-    """Optimizer. SGD makes the exact update reduce to eq. (2) of the paper."""
+    optimizer: Literal["adam", "sgd", "rmsprop"] = "adam"
+    """Optimizer (rmsprop: decay 0.99, as A2C). SGD makes the exact update reduce to eq. (2) of the paper."""
     adam_eps: float = 1e-5
     """Adam epsilon."""
 
@@ -149,8 +149,9 @@ class TrainConfig:
 
     env: str = "Hopper-v5"
     """Gymnasium environment id (Box action space)."""
-    algo: Literal["ppo", "pc-ppo"] = "pc-ppo"
-    """ppo: plain PPO; pc-ppo: PPO with the proximity constraint(s) below."""
+    algo: Literal["ppo", "pc-ppo", "a2c", "pc-a2c"] = "pc-ppo"
+    """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. A2C takes
+    one full-batch step per rollout and reads its other hyperparameters from --ppo.*."""
     seed: int = 0
     """Random seed (network init, sampling, env resets)."""
     total_steps: int = 1_000_000
@@ -192,8 +193,13 @@ class TrainConfig:
         return self.num_envs * self.ppo.num_steps
 
     @property
+    def schedule(self) -> tuple[int, int]:
+        """(epochs, minibatches) per rollout of the algorithm."""
+        return (1, 1) if self.algo.endswith("a2c") else (self.ppo.num_epochs, self.ppo.num_minibatches)
+
+    @property
     def minibatch_size(self) -> int:
-        return self.batch_size // self.ppo.num_minibatches
+        return self.batch_size // self.schedule[1]
 
     @property
     def num_iterations(self) -> int:
@@ -201,7 +207,7 @@ class TrainConfig:
 
     def constraints(self) -> tuple[ConstraintConfig, ...]:
         """The active proximity constraints (none for plain PPO)."""
-        if self.algo == "ppo":
+        if not self.algo.startswith("pc-"):
             return ()
         return (self.proximity, *self.extra_constraints)
 
@@ -272,7 +278,7 @@ def validate(cfg: TrainConfig) -> None:
     """Validate a :class:`TrainConfig`; raise :class:`ConfigError` on the first bad field."""
     if not isinstance(cfg.env, str) or not cfg.env:
         raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
-    _choice("algo", cfg.algo, ("ppo", "pc-ppo"))
+    _choice("algo", cfg.algo, ("ppo", "pc-ppo", "a2c", "pc-a2c"))
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
         raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
     _positive("num_envs", cfg.num_envs, integer=True)
@@ -282,7 +288,7 @@ def validate(cfg: TrainConfig) -> None:
     _positive("ppo.num_steps", p.num_steps, integer=True)
     _positive("ppo.num_epochs", p.num_epochs, integer=True)
     _positive("ppo.num_minibatches", p.num_minibatches, integer=True)
-    if cfg.batch_size % p.num_minibatches != 0:
+    if cfg.batch_size % cfg.schedule[1] != 0:
         raise ConfigError(
             "ppo.num_minibatches",
             p.num_minibatches,
@@ -299,7 +305,7 @@ def validate(cfg: TrainConfig) -> None:
     if not math.isfinite(p.ent_coef):
         raise ConfigError("ppo.ent_coef", p.ent_coef, "must be finite")
     _positive("ppo.max_grad_norm", p.max_grad_norm)
-    _choice("ppo.optimizer", p.optimizer, ("adam", "sgd"))
+    _choice("ppo.optimizer", p.optimizer, ("adam", "sgd", "rmsprop"))
     _positive("ppo.adam_eps", p.adam_eps)
     if not cfg.policy.hidden_sizes:
         raise ConfigError("policy.hidden_sizes", cfg.policy.hidden_sizes, "needs at least one layer")

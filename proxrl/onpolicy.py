@@ -79,7 +79,6 @@ def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
 
 def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda: float) -> Callable:
     """Build the jitted ``update(learner, rollout) -> (learner, metrics)`` of one iteration."""
-    cfg = ctx.ppo
     step_fn = STEPS[ctx.constraints[0].cfg.update] if ctx.constraints else STEPS["fast"]
     model = ctx.model
 
@@ -96,7 +95,7 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
     def update(learner: Learner, rollout: Rollout) -> tuple[Learner, dict[str, jax.Array]]:
         batch = prepare(learner.params, rollout)
         n = batch.obs.shape[0]
-        mb = n // cfg.num_minibatches
+        mb = n // ctx.num_minibatches
         key, ek = jax.random.split(learner.key)
 
         def minibatch(carry: tuple, xs: tuple) -> tuple:
@@ -108,11 +107,11 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
         def epoch(carry: tuple, k: jax.Array) -> tuple:
             kp, ks = jax.random.split(k)
             perm = jax.random.permutation(kp, n)
-            shuffled = jax.tree.map(lambda x: x[perm].reshape((cfg.num_minibatches, mb) + x.shape[1:]), batch)
-            return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(ks, cfg.num_minibatches)))
+            shuffled = jax.tree.map(lambda x: x[perm].reshape((ctx.num_minibatches, mb) + x.shape[1:]), batch)
+            return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(ks, ctx.num_minibatches)))
 
         carry = (learner.params, learner.opt_state, learner.constraints)
-        (params, opt_state, cstates), metrics = jax.lax.scan(epoch, carry, jax.random.split(ek, cfg.num_epochs))
+        (params, opt_state, cstates), metrics = jax.lax.scan(epoch, carry, jax.random.split(ek, ctx.num_epochs))
         metrics = jax.tree.map(jnp.mean, metrics)
         if ctx.constraints:
             # per-iteration anchors (and the statistic EMA) see the first minibatch's states

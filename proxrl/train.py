@@ -27,7 +27,7 @@ import numpy as np
 
 from proxrl import __version__
 from proxrl._jax_setup import configure_jax
-from proxrl.algos.ppo import ppo_loss
+from proxrl.algos import algorithm
 from proxrl.checkpoint import (
     CheckpointError,
     atomic_write_bytes,
@@ -78,15 +78,15 @@ def build_learner(
     ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
     model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
     constraints = build_constraints(cfg.constraints(), model)
-    steps_per_iteration = cfg.ppo.num_epochs * cfg.ppo.num_minibatches
-    schedule = learning_rate_schedule(cfg.ppo, steps_per_iteration, cfg.num_iterations)
+    epochs, minibatches = cfg.schedule
+    schedule = learning_rate_schedule(cfg.ppo, epochs * minibatches, cfg.num_iterations)
     tx = make_optimizer(cfg.ppo, schedule)
-    ppo_cfg = cfg.ppo
+    ppo_cfg, loss = cfg.ppo, algorithm(cfg.algo).loss
 
     def loss_fn(params: Any, batch: Any) -> Any:
-        return ppo_loss(model, params, batch, ppo_cfg)
+        return loss(model, params, batch, ppo_cfg)
 
-    ctx = StepContext(model, loss_fn, tx, cfg.ppo, schedule, constraints, cfg.nonfinite)
+    ctx = StepContext(model, loss_fn, tx, cfg.ppo, schedule, constraints, cfg.nonfinite, epochs, minibatches)
     key = jax.random.PRNGKey(cfg.seed)
     k_init, k_learner = jax.random.split(key)
     params = model.init(k_init)

@@ -137,3 +137,18 @@ def test_truncated_or_foreign_checkpoint_is_rejected(tmp_path, small):
     path.write_bytes(b"\x81\xa6format\xa3bad")
     with pytest.raises(CheckpointError, match="not a proxrl checkpoint"):
         load_checkpoint(path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["a2c", "pc-a2c"])
+def test_a2c_learns_inverted_pendulum(small, algo):
+    cfg = small(
+        algo=algo,
+        total_steps=40_960,
+        num_envs=8,
+        ppo=PPOConfig(num_steps=16, learning_rate=7e-4, optimizer="rmsprop", norm_adv=False, anneal_lr=False),
+    )
+    result = train(cfg)
+    assert result.metrics[0]["charts/episodic_return"] < 30
+    assert _final_return(result) > 150
+    assert "losses/clipfrac" not in result.metrics[0]

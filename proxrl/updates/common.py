@@ -16,6 +16,7 @@ from proxrl.proximity import Constraint
 __all__ = ["StepContext", "guard_nonfinite", "make_optimizer", "learning_rate_schedule", "preconditioner"]
 
 ADAM_B2 = 0.999
+RMS_DECAY = 0.99
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,8 @@ class StepContext:
     schedule: Callable[[jax.Array], jax.Array]
     constraints: Sequence[Constraint]
     nonfinite: str = "stop"
+    num_epochs: int = 1
+    num_minibatches: int = 1
 
 
 def guard_nonfinite(
@@ -57,12 +60,18 @@ def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterati
 
 def make_optimizer(cfg: PPOConfig, schedule: optax.Schedule) -> optax.GradientTransformation:
     """clip_by_global_norm -> Adam (or identity for SGD) -> step size from ``schedule``."""
-    scale = optax.scale_by_adam(b2=ADAM_B2, eps=cfg.adam_eps) if cfg.optimizer == "adam" else optax.identity()
+    if cfg.optimizer == "adam":
+        scale = optax.scale_by_adam(b2=ADAM_B2, eps=cfg.adam_eps)
+    elif cfg.optimizer == "rmsprop":
+        scale = optax.scale_by_rms(decay=RMS_DECAY, eps=cfg.adam_eps, eps_in_sqrt=False)
+    else:
+        scale = optax.identity()
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), scale, optax.scale_by_learning_rate(schedule))
 
 
 def preconditioner(opt_state: Any, cfg: PPOConfig, schedule: optax.Schedule, params: Any) -> Any:
-    """The diagonal P of the step just taken, Delta = -P * g: lr for SGD, lr / (sqrt(v_hat) + eps) for Adam.
+    """The diagonal P of the step just taken, Delta = -P * g: lr for SGD, lr / (sqrt(v_hat) + eps) for Adam,
+    lr / (sqrt(v) + eps) for RMSprop.
 
     Call it on the optimizer state *after* ``tx.update``.
     """
@@ -70,6 +79,8 @@ def preconditioner(opt_state: Any, cfg: PPOConfig, schedule: optax.Schedule, par
     lr = schedule(sched_state.count - 1)
     if cfg.optimizer == "sgd":
         return jax.tree.map(lambda p: jnp.full_like(p, lr), params)
+    if cfg.optimizer == "rmsprop":
+        return jax.tree.map(lambda v: lr / (jnp.sqrt(v) + cfg.adam_eps), opt_state[1].nu)
     adam = opt_state[1]
     bias = 1.0 - ADAM_B2 ** adam.count.astype(jnp.float32)
     return jax.tree.map(lambda v: lr / (jnp.sqrt(v / bias) + cfg.adam_eps), adam.nu)
