@@ -11,6 +11,7 @@ import tyro
 
 from proxrl.checkpoint import CheckpointError
 from proxrl.config import ConfigError, TrainConfig
+from proxrl.evaluate import RenderUnavailable
 
 __all__ = ["main", "EvalArgs", "ResumeArgs"]
 
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cmd, PlotArgs):
             return _plot(cmd)
         return _eval(cmd)
-    except (ConfigError, CheckpointError) as e:
+    except (ConfigError, CheckpointError, RenderUnavailable) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)
         return 2
 
