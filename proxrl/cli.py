@@ -71,6 +71,57 @@ class PlotArgs:
     """metrics.csv column to plot (e.g. entropy, log_std)."""
 
 
+@dataclass
+class SweepArgs:
+    """Grid or random search over config fields from a TOML spec (resumable; see docs/sweeps.md)."""
+
+    spec: Annotated[str, tyro.conf.Positional]
+    """TOML spec file."""
+    out: str | None = None
+    """Sweep folder (default runs/sweeps/<spec name>)."""
+    workers: int = 2
+    """Trials in parallel with the local backend."""
+    backend: Literal["local", "ray"] = "local"
+    """local: processes on this machine; ray: Ray Tune (pip install 'proxrl[ray]')."""
+    ray_address: str | None = None
+    """Address of an existing Ray cluster (default: a local instance on 127.0.0.1)."""
+
+
+@dataclass
+class SummarizeArgs:
+    """Per-configuration aggregates of a sweep: final return mean, IQM and 95% CI, best first."""
+
+    sweep_dir: Annotated[str, tyro.conf.Positional]
+    """Folder written by proxrl sweep."""
+
+
+def _sweep(args: SweepArgs) -> int:
+    from proxrl.experiments.sweep import load_spec, run_sweep
+
+    out = args.out or f"runs/sweeps/{load_spec(args.spec).get('name', Path(args.spec).stem)}"
+    run_sweep(args.spec, out, args.workers, args.backend, args.ray_address)
+    print(f"sweep done: {out} (proxrl summarize {out})")
+    return 0
+
+
+def _summarize(args: SummarizeArgs) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from proxrl.experiments.sweep import summarize_sweep
+
+    rows = summarize_sweep(args.sweep_dir)
+    table = Table(title=f"{args.sweep_dir}: final return per configuration (best first)")
+    cols = [c for c in dict.fromkeys(k for r in rows for k in r) if c != "config_id"]
+    for c in cols:
+        table.add_column(c)
+    for r in rows:
+        table.add_row(*[f"{r[c]:.4g}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols])
+    Console().print(table)
+    print(f"wrote {Path(args.sweep_dir) / 'summary.csv'}")
+    return 0
+
+
 def _reproduce(args: ReproduceArgs) -> int:
     from proxrl.experiments.reproduce import reproduce
 
@@ -126,7 +177,15 @@ def _eval(args: EvalArgs) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
     cmd = tyro.extras.subcommand_cli_from_dict(
-        {"train": TrainConfig, "resume": ResumeArgs, "eval": EvalArgs, "reproduce": ReproduceArgs, "plot": PlotArgs},
+        {
+            "train": TrainConfig,
+            "resume": ResumeArgs,
+            "eval": EvalArgs,
+            "reproduce": ReproduceArgs,
+            "plot": PlotArgs,
+            "sweep": SweepArgs,
+            "summarize": SummarizeArgs,
+        },
         args=argv,
         prog="proxrl",
         description="proxrl: proximity-constrained reinforcement learning",
@@ -140,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
             return _reproduce(cmd)
         if isinstance(cmd, PlotArgs):
             return _plot(cmd)
+        if isinstance(cmd, SweepArgs):
+            return _sweep(cmd)
+        if isinstance(cmd, SummarizeArgs):
+            return _summarize(cmd)
         return _eval(cmd)
     except (ConfigError, CheckpointError, RenderUnavailable) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)

@@ -1,0 +1,66 @@
+"""Ray Tune backend for run sets (optional: ``pip install proxrl[ray]``).
+
+Each unit becomes one Tune trial that runs the same resumable unit as the local backend, so
+results land in the same run directories. ``address=None`` starts a local Ray instance bound to
+loopback (127.0.0.1, no dashboard); otherwise Ray joins the cluster at ``address``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from proxrl.config import from_dict, to_dict
+from proxrl.experiments.runset import Unit, _run_one
+
+__all__ = ["run_units_ray"]
+
+
+def _trial(config: dict[str, Any]) -> dict[str, Any]:
+    u = config["unit"]
+    unit = Unit(u["method"], u["seed"], from_dict(u["config"]))
+    _, what, secs = _run_one(unit)
+    return {"status": what, "seconds": secs, "run_dir": unit.config.run_dir}
+
+
+def run_units_ray(units: Sequence[Unit], address: str | None = None, max_concurrent: int | None = None) -> list:
+    """Run ``units`` as Ray Tune trials (one CPU each); returns Tune's result grid."""
+    try:
+        import ray
+        from ray import tune
+    except ImportError as e:
+        raise ImportError("the Ray backend needs Ray Tune: pip install 'proxrl[ray]'") from e
+    specs = []
+    for u in units:
+        cfg = to_dict(u.config)
+        cfg["run_dir"] = str(Path(u.config.run_dir).resolve())  # Tune runs trials in other folders
+        specs.append({"method": u.method, "seed": u.seed, "config": cfg})
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(
+                _node_ip_address="127.0.0.1",
+                include_dashboard=False,
+                num_cpus=max_concurrent or os.cpu_count(),
+                log_to_driver=False,
+            )
+    try:
+        storage = Path(specs[0]["config"]["run_dir"]).parent.parent / "ray" if specs else Path("ray")
+        tuner = tune.Tuner(
+            tune.with_resources(_trial, {"cpu": 1}),
+            param_space={"unit": tune.grid_search(specs)},
+            tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent),
+            run_config=tune.RunConfig(storage_path=str(storage.resolve()), name="trials", verbose=0),
+        )
+        grid = tuner.fit()
+        errors = [r.error for r in grid if r.error]
+        if errors:
+            raise RuntimeError(f"{len(errors)} Ray trial(s) failed; first: {errors[0]}")
+        return list(grid)
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,78 @@
+"""proxrl sweep: spec parsing, overrides, local and Ray backends, summarize."""
+
+import csv
+import json
+
+import pytest
+
+from proxrl import ConfigError, TrainConfig
+from proxrl.cli import main
+from proxrl.experiments.sweep import apply_overrides, configurations, load_spec, summarize_sweep
+
+SPEC = """
+name = "tiny"
+seeds = [0, 1]
+
+[base]
+env = "InvertedPendulum-v5"
+total_steps = 512
+num_envs = 2
+"ppo.num_steps" = 128
+"ppo.num_minibatches" = 4
+"ppo.num_epochs" = 1
+
+[grid]
+algo = ["ppo", "pc-ppo"]
+"""
+
+
+def test_overrides_reach_nested_fields_and_typos_are_named():
+    cfg = apply_overrides(TrainConfig(), {"proximity.k": 0.5, "policy.hidden_sizes": [32, 32], "algo": "ppo"})
+    assert cfg.proximity.k == 0.5 and cfg.policy.hidden_sizes == (32, 32) and cfg.algo == "ppo"
+    with pytest.raises(ConfigError, match=r"'lerning_rate' is not a field of PPOConfig \(did you mean 'learning_rate'"):
+        apply_overrides(TrainConfig(), {"ppo.lerning_rate": 1e-3})
+
+
+def test_grid_times_random_samples(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        '[grid]\nalgo = ["ppo", "pc-ppo"]\n[random]\nn = 3\nsample_seed = 1\n'
+        '"ppo.learning_rate" = {log_uniform = [1e-4, 1e-3]}\n'
+    )
+    combos = configurations(load_spec(spec))
+    assert len(combos) == 6
+    lrs = {c["ppo.learning_rate"] for c in combos}
+    assert len(lrs) == 3 and all(1e-4 <= x <= 1e-3 for x in lrs)
+    assert configurations(load_spec(spec)) == combos  # seeded
+
+
+def _check_sweep(out, trials=4):
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert len(manifest["trials"]) == trials
+    for t in manifest["trials"]:
+        with open(f"{out}/trials/{t['run_dir'].split('/')[-1]}/metrics.csv") as fh:
+            assert len(list(csv.DictReader(fh))) == 2
+    rows = summarize_sweep(out)
+    assert sorted(r["algo"] for r in rows) == ["pc-ppo", "ppo"] and all(r["trials"] == trials // 2 for r in rows)
+    assert rows[0]["final_iqm"] >= rows[1]["final_iqm"]
+
+
+def test_local_sweep_and_summarize(tmp_path, capsys):
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(spec), "--out", str(out), "--workers", "2"]) == 0
+    _check_sweep(out)
+    assert main(["sweep", str(spec), "--out", str(out)]) == 0  # resumable: nothing to do
+    assert "4/4 runs already done" in capsys.readouterr().out
+    assert main(["summarize", str(out)]) == 0
+    assert "pc-ppo" in capsys.readouterr().out
+
+
+def test_ray_sweep_on_a_local_loopback_instance(tmp_path):
+    pytest.importorskip("ray.tune")
+    spec = tmp_path / "tiny.toml"
+    spec.write_text(SPEC.replace("seeds = [0, 1]", "seeds = [0]"))
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(spec), "--out", str(out), "--backend", "ray"]) == 0
+    _check_sweep(out, trials=2)
