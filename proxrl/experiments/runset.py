@@ -24,6 +24,8 @@ from proxrl.config import TrainConfig, from_dict, to_dict
 
 __all__ = ["Unit", "unit_status", "run_units"]
 
+INTERRUPTED = 130  # exit status of a unit stopped by SIGINT/SIGTERM after writing its checkpoint
+
 # fields that do not change what a run computes
 _NEUTRAL = ("run_dir", "progress", "tensorboard", "checkpoint_every", "keep_checkpoints")
 
@@ -77,6 +79,8 @@ def _run_one(unit: Unit) -> tuple[Unit, str, float]:
         [sys.executable, "-m", "proxrl.experiments.runset", spec], capture_output=True, text=True, check=False
     )
     Path(spec).unlink(missing_ok=True)
+    if proc.returncode == INTERRUPTED:
+        return unit, "interrupted (checkpoint written; rerun to resume)", time.time() - t
     if proc.returncode != 0:
         raise RuntimeError(f"run {unit.run_dir} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return unit, "resumed" if status == "partial" else "trained", time.time() - t
@@ -109,7 +113,9 @@ def _main(spec_path: str) -> None:
     from proxrl.train import train
 
     spec = json.loads(Path(spec_path).read_text())
-    train(from_dict(spec["config"]), resume=spec["resume"])
+    result = train(from_dict(spec["config"]), resume=spec["resume"])
+    if result.interrupted:
+        sys.exit(INTERRUPTED)
 
 
 if __name__ == "__main__":
