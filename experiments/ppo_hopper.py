@@ -64,13 +64,14 @@ def summarize(args: argparse.Namespace) -> None:
     rows, lines = [], []
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name in args.variants:
-        finals, curves = [], []
+        finals, curves, sps = [], [], []
         for seed in range(args.seeds):
             p = out / f"{name}_seed{seed}.csv"
             if not p.exists():
                 continue
             m = read_metrics(p)
             finals.append(final_return(m["global_step"], m["episodic_return"]))
+            sps.append(float(m["global_step"][-1] / m["time"][-1]))
             curves.append(binned_curve(m["global_step"], m["episodic_return"], edges))
         if not finals:
             continue
@@ -82,7 +83,7 @@ def summarize(args: argparse.Namespace) -> None:
         lines.append(
             f"| {name} | {len(finals)} | {finals.mean():.0f} | [{lo:.0f}, {hi:.0f}] | {iqm(finals):.0f} | "
             + ", ".join(f"{v:.0f}" for v in finals)
-            + " |"
+            + f" | {np.median(sps):.0f} |"
         )
         c = np.array(curves)
         mid = (edges[:-1] + edges[1:]) / 2
@@ -114,8 +115,8 @@ def summarize(args: argparse.Namespace) -> None:
         "Final return = mean episodic return over the last 100k steps of each run; mean over seeds with a 95% "
         "percentile-bootstrap CI; IQM = interquartile mean.",
         "",
-        "| variant | seeds | final return (mean) | 95% CI | IQM | per seed |",
-        "|---|---|---|---|---|---|",
+        "| variant | seeds | final return (mean) | 95% CI | IQM | per seed | steps/s (median; machine shared) |",
+        "|---|---|---|---|---|---|---|",
         *lines,
         "",
         "![curves](curves.png)",

@@ -100,3 +100,15 @@ def test_iqm_and_collapse_by_hand():
     assert collapsed(np.array([100.0, 1000.0, 400.0, 300.0]))
     assert not collapsed(np.array([100.0, 1000.0, 400.0, 900.0]))  # recovered
     assert not collapsed(np.array([100.0, 1000.0, 800.0, 700.0]))  # never below half
+
+
+def test_a_run_saved_before_a_config_field_existed_still_counts_as_the_same_run():
+    from proxrl.config import TrainConfig, to_dict
+    from proxrl.experiments.runset import _same_run
+
+    cfg = TrainConfig(algo="ppo", run_dir="a")
+    saved = to_dict(TrainConfig(algo="ppo", run_dir="b", progress=False))
+    del saved["nonfinite"]  # a field added later, at its default
+    assert _same_run(saved, cfg)
+    saved["ppo"]["learning_rate"] = 1e-3
+    assert not _same_run(saved, cfg)

@@ -43,9 +43,11 @@ class Unit:
         return Path(self.config.run_dir)
 
 
-def _same_run(a: dict, b: dict) -> bool:
-    strip = lambda d: {k: v for k, v in d.items() if k not in _NEUTRAL}  # noqa: E731
-    return strip(a) == strip(b)
+def _same_run(saved: dict, config: TrainConfig) -> bool:
+    """Same computation? Both sides go through from_dict/to_dict, so fields added to proxrl since
+    the run was saved compare at their defaults (new fields keep the old behaviour by default)."""
+    normal = lambda d: {k: v for k, v in json.loads(json.dumps(d)).items() if k not in _NEUTRAL}  # noqa: E731
+    return normal(to_dict(from_dict(saved))) == normal(to_dict(config))
 
 
 def unit_status(unit: Unit) -> str:
@@ -57,7 +59,7 @@ def unit_status(unit: Unit) -> str:
         meta = load_checkpoint(path)["meta"]
     except CheckpointError:
         return "new"
-    if not _same_run(meta["config"], json.loads(json.dumps(to_dict(unit.config)))):
+    if not _same_run(meta["config"], unit.config):
         return "new"
     return "done" if meta["iteration"] >= unit.config.num_iterations else "partial"
 
