@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import binned_curve, bootstrap_ci, final_return, iqm, read_metrics
+from proxrl.analysis import binned_curve, bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
 from proxrl.config import TrainConfig
 from proxrl.experiments.runset import Unit, run_units, unit_status
 
@@ -63,6 +63,7 @@ def summarize(args: argparse.Namespace) -> None:
     edges = np.arange(0, args.total_steps + 1, 50_000)
     rows, lines = [], []
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    rows_by_name, sps_by_name, finals_by_name = {}, {}, {}
     for name in args.variants:
         finals, curves, sps = [], [], []
         for seed in range(args.seeds):
@@ -80,6 +81,7 @@ def summarize(args: argparse.Namespace) -> None:
         rows.append(
             (name, len(finals), finals.mean(), lo, hi, iqm(finals), finals.std(ddof=1) if len(finals) > 1 else 0)
         )
+        rows_by_name[name], sps_by_name[name], finals_by_name[name] = rows[-1], float(np.median(sps)), finals
         lines.append(
             f"| {name} | {len(finals)} | {finals.mean():.0f} | [{lo:.0f}, {hi:.0f}] | {iqm(finals):.0f} | "
             + ", ".join(f"{v:.0f}" for v in finals)
@@ -120,9 +122,38 @@ def summarize(args: argparse.Namespace) -> None:
         *lines,
         "",
         "![curves](curves.png)",
+        "",
+        *_shape_decision(rows_by_name, sps_by_name, finals_by_name),
+        "",
+        "Provenance: each run is `proxrl train` with the variant's flags and the defaults otherwise; the "
+        "8x256 PPO and PC-PPO runs live in `runs/reproduce-hopper/{ppo,pc-ppo}_seedN` and are also the "
+        "reproduction's (results/hopper). Steps/s were measured while other runs and tests shared the 2 cores, "
+        "so they understate an idle machine (see results/bench for throughput measured side by side).",
     ]
     (out / "REPORT.md").write_text("\n".join(report) + "\n")
     print("\n".join(report))
+
+
+def _shape_decision(rows: dict, sps: dict, finals: dict) -> list[str]:
+    """The evidence for the default batch shape: 8 envs x 256 steps against 1 env x 2048 steps."""
+    if "ppo_8x256" not in rows or "ppo_1x2048" not in rows:
+        return []
+    lo, hi = bootstrap_diff_ci(finals["ppo_8x256"], finals["ppo_1x2048"])
+    speed = sps["ppo_8x256"] / sps["ppo_1x2048"]
+    same = lo <= 0 <= hi
+    return [
+        "## Default batch shape",
+        "",
+        f"8 x 256 minus 1 x 2048, final return: {rows['ppo_8x256'][2] - rows['ppo_1x2048'][2]:+.0f} "
+        f"(95% bootstrap CI of the difference [{lo:.0f}, {hi:.0f}]); throughput 8 x 256 / 1 x 2048 = {speed:.2f}x.",
+        (
+            "The learning quality is not distinguishable at these seeds and 8 x 256 trains about "
+            f"{speed:.1f}x faster, so proxrl's default is 8 envs x 256 steps (observation and reward statistics "
+            "are shared across the 8 envs, unlike CleanRL's per-env wrappers that learned worse in this shape)."
+            if same and speed > 1
+            else "The two shapes differ in learning quality here; see the table before changing the default."
+        ),
+    ]
 
 
 def main() -> None:
