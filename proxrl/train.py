@@ -179,9 +179,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     model, ctx, learner = build_learner(cfg, obs_dim, act_dim, model)
     update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda)
     T, N = cfg.ppo.num_steps, cfg.num_envs
-    normalizer = Normalizer(
-        obs_dim, N, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
-    )
+    normalizer = _normalizer(cfg, obs_dim)
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
     meta = {"config": to_dict(cfg), "versions": _versions(), "obs_space": str(obs_space), "act_space": str(act_space)}
     rollout_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
@@ -402,21 +400,17 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
     envs = make_vec_env(cfg.env, 1)
     model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
     obs_dim, act_dim = model.obs_dim, model.act_dim
-    spaces = (str(envs.single_observation_space), str(envs.single_action_space))
+    now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}
     envs.close()
-    if spaces != (ck["meta"]["obs_space"], ck["meta"]["act_space"]):
-        raise CheckpointError(
-            f"{path} was written for spaces {ck['meta']['obs_space']} / {ck['meta']['act_space']}, "
-            f"but {cfg.env} now has {spaces[0]} / {spaces[1]}"
-        )
+    _check_spaces_match(path, ck["meta"], now)
     model, _, template = build_learner(cfg, obs_dim, act_dim, model)
     learner = restore_learner(template, ck["learner"], path)
-    normalizer = Normalizer(obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward)
-    normalizer.normalize_obs, normalizer.normalize_reward = cfg.normalize_obs, cfg.normalize_reward
+    normalizer = _normalizer(cfg, obs_dim)
     normalizer.load_state_dict(ck["normalizer"])
     return cfg, model, learner, normalizer, ck["meta"]
 
 
-def replace(cfg: TrainConfig, **changes: Any) -> TrainConfig:
-    """dataclasses.replace, re-exported for notebooks."""
-    return dataclasses.replace(cfg, **changes)
+def _normalizer(cfg: TrainConfig, obs_dim: int) -> Normalizer:
+    return Normalizer(
+        obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
+    )
