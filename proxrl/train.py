@@ -334,7 +334,9 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
         rows = list(csv.DictReader(fh))
         fh.seek(0)
         header = next(csv.reader(fh), None)
-    kept = [r for r in rows if r.get("iteration") not in (None, "") and int(r["iteration"]) <= iteration]
+    # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
+    complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
+    kept = [r for r in complete if int(r["iteration"]) <= iteration]
     if header is not None:
         buf = io.StringIO()
         w = csv.writer(buf)
