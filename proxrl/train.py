@@ -37,20 +37,16 @@ from proxrl.checkpoint import (
     save_checkpoint,
 )
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
-from proxrl.envs import EnvError, Normalizer, make_vec_env
-from proxrl.envstate import get_env_states, set_env_states
+from proxrl.envs import Normalizer, make_vec_env
 from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic, make_model
-from proxrl.onpolicy import Learner, Rollout, act, make_update
+from proxrl.onpolicy import Learner, make_update
 from proxrl.proximity import build_constraints, init_constraint_states
+from proxrl.rollout import Collector, ModelError
 from proxrl.updates import StepContext, make_optimizer
 from proxrl.updates.common import learning_rate_schedule
 
 __all__ = ["train", "resume", "Result", "ModelError", "build_learner", "configure_jax", "load_run"]
-
-
-class ModelError(FloatingPointError):
-    """The model produced a non-finite loss or gradient."""
 
 
 @dataclass
@@ -175,110 +171,63 @@ class _StopOnSignal:
 def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     model = make_model(cfg.policy, obs_space, act_space)
-    obs_dim, act_dim = model.obs_dim, model.act_dim
-    model, ctx, learner = build_learner(cfg, obs_dim, act_dim, model)
+    model, ctx, learner = build_learner(cfg, model.obs_dim, model.act_dim, model)
     update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda)
-    T, N = cfg.ppo.num_steps, cfg.num_envs
-    normalizer = _normalizer(cfg, obs_dim)
+    normalizer = _normalizer(cfg, model.obs_dim)
+    collector = Collector(envs, model, normalizer, cfg.ppo.num_steps)
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
     meta = {"config": to_dict(cfg), "versions": _versions(), "obs_space": str(obs_space), "act_space": str(act_space)}
     rollout_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
-    continuous = model.kind == "gaussian"
-    if continuous:
-        low, high = act_space.low.astype(np.float32), act_space.high.astype(np.float32)
-    obs_buf = np.zeros((T, N, obs_dim), np.float32)
-    act_buf = np.zeros((T, N, act_dim) if continuous else (T, N), model.action_dtype)
-    rew_buf = np.zeros((T, N), np.float32)
-    done_buf = np.zeros((T, N), np.float32)
-    trunc_buf = np.zeros((T, N), np.float32)
-    final_buf = np.zeros((T, N, obs_dim), np.float32)
-    ep_ret, ep_len = np.zeros(N), np.zeros(N, np.int64)
     recent: deque[float] = deque(maxlen=20)
     history: list[dict[str, float]] = []
-    global_step, start_iteration, elapsed_before = 0, 0, 0.0
+    start_iteration, elapsed_before = 0, 0.0
 
-    raw, _ = envs.reset(seed=cfg.seed)
-    _check_finite_obs(raw, 0)
-    obs = normalizer.obs(raw)
+    raw = collector.reset(cfg.seed)
     if resume:
         path = latest_checkpoint(run_dir / "checkpoints")
         if path is None:
             raise CheckpointError(f"no checkpoint found in {run_dir / 'checkpoints'}")
         ck = load_checkpoint(path)
         _check_spaces_match(path, ck["meta"], meta)
+        if ck["loop"] is None:
+            raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot be resumed")
         learner = restore_learner(learner, ck["learner"], path)
         normalizer.load_state_dict(ck["normalizer"])
-        loop = ck["loop"]
-        if loop is None:
-            raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot be resumed")
-        global_step, start_iteration = int(loop["global_step"]), int(loop["iteration"])
-        elapsed_before = float(loop["elapsed"])
-        if ck["meta"].get("env_states") is not None:
-            set_env_states(envs, ck["meta"]["env_states"])
-            obs = np.array(loop["obs"], np.float32)
-            ep_ret, ep_len = np.array(loop["ep_ret"], np.float64), np.array(loop["ep_len"], np.int64)
-        else:
+        start_iteration, elapsed_before = int(ck["loop"]["iteration"]), float(ck["loop"]["elapsed"])
+        if not collector.load_state_dict(ck["loop"], ck["meta"].get("env_states"), raw):
             warnings.warn(
                 f"the state of {cfg.env} could not be captured: resumed training starts from reset environments "
                 "and will not be bit-identical to an uninterrupted run",
                 stacklevel=3,
             )
-            obs = normalizer.apply_obs(raw)
         history = truncate_metrics(run_dir / "metrics.csv", start_iteration)
     logger = None
     if run_dir is not None:
         run_dir.mkdir(parents=True, exist_ok=True)
         if not resume:
             atomic_write_bytes(run_dir / "config.json", (json.dumps(meta, indent=2) + "\n").encode())
-        logger = RunLogger(run_dir, cfg.tensorboard, purge_step=global_step + 1 if resume else None)
+        logger = RunLogger(run_dir, cfg.tensorboard, purge_step=collector.global_step + 1 if resume else None)
 
     def checkpoint(iteration: int) -> None:
-        loop = {"obs": obs, "ep_ret": ep_ret, "ep_len": ep_len, "global_step": np.asarray(global_step)}
-        loop |= {"iteration": np.asarray(iteration), "elapsed": np.asarray(time.perf_counter() - start)}
+        state = collector.state_dict()
+        loop = state["loop"] | {"iteration": iteration, "elapsed": time.perf_counter() - start}
         save_checkpoint(
             run_dir / "checkpoints",
             iteration,
             learner,
             normalizer.state_dict(),
-            meta | {"global_step": global_step, "iteration": iteration, "env_states": get_env_states(envs)},
+            meta | {"global_step": collector.global_step, "iteration": iteration, "env_states": state["env_states"]},
             cfg.keep_checkpoints,
             loop,
         )
 
     start = time.perf_counter() - elapsed_before
-    progress = _Progress(cfg.total_steps, cfg.progress, global_step)
+    progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
     interrupted = False
     try:
         for it in range(start_iteration, cfg.num_iterations):
-            noise = np.asarray(model.noise(jax.random.fold_in(rollout_key, it), (T, N)))
-            params = learner.params
-            final_buf.fill(0.0)
-            ep_returns, ep_lengths = [], []
-            for t in range(T):
-                obs_buf[t] = obs
-                a = np.asarray(act(model, params, obs, noise[t]))
-                if continuous and not np.isfinite(a).all():
-                    raise ModelError(f"the policy produced a non-finite action at iteration {it + 1}, step {t}")
-                act_buf[t] = a
-                raw, reward, term, trunc, info = envs.step(np.clip(a, low, high) if continuous else a)
-                global_step += N
-                _check_finite_step(raw, reward, global_step)
-                done = term | trunc
-                ep_ret += reward
-                ep_len += 1
-                if done.any():
-                    for i in np.flatnonzero(done):
-                        ep_returns.append(float(ep_ret[i]))
-                        ep_lengths.append(int(ep_len[i]))
-                        if trunc[i] and not term[i]:
-                            final_buf[t, i] = normalizer.apply_obs(info["final_obs"][i][None])[0]
-                    ep_ret[done] = 0.0
-                    ep_len[done] = 0
-                rew_buf[t] = normalizer.reward(reward, done)
-                done_buf[t] = done
-                trunc_buf[t] = trunc & ~term
-                obs = normalizer.obs(raw)
-            rollout = Rollout(obs_buf, act_buf, rew_buf, done_buf, trunc_buf, final_buf, obs)
+            noise = np.asarray(model.noise(jax.random.fold_in(rollout_key, it), (cfg.ppo.num_steps, cfg.num_envs)))
+            rollout, ep_returns, ep_lengths = collector.collect(learner.params, noise, it)
             learner, metrics = update(learner, rollout)
             metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             if cfg.nonfinite == "stop" and (
@@ -290,6 +239,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
                 )
             recent.extend(ep_returns)
             elapsed = time.perf_counter() - start
+            global_step = collector.global_step
             row = {
                 "iteration": it + 1,
                 "charts/episodic_return": float(np.mean(ep_returns)) if ep_returns else math.nan,
@@ -345,21 +295,6 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
             w.writerow([r[c] for c in header])
         atomic_write_bytes(path, buf.getvalue().encode())
     return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
-
-
-def _check_finite_obs(obs: np.ndarray, step: int) -> None:
-    if not np.isfinite(obs).all():
-        env_idx = int(np.argwhere(~np.isfinite(obs))[0][0])
-        raise EnvError(f"the environment returned a non-finite observation (env {env_idx}, global step {step})")
-
-
-def _check_finite_step(obs: np.ndarray, reward: np.ndarray, step: int) -> None:
-    _check_finite_obs(obs, step)
-    if not np.isfinite(reward).all():
-        env_idx = int(np.flatnonzero(~np.isfinite(reward))[0])
-        raise EnvError(
-            f"the environment returned a non-finite reward {reward[env_idx]} (env {env_idx}, global step {step})"
-        )
 
 
 class _Progress:
