@@ -262,7 +262,9 @@ def summarize(
         "",
         f"Machine: {os.cpu_count()} cores, {platform.platform()}, Python {platform.python_version()}; "
         f"proxrl {proxrl.__version__}, jax {jax.__version__}, gymnasium {gymnasium.__version__}. "
-        f"Wall time of the last invocation: {wall_s / 60:.1f} min.",
+        f"This invocation took {wall_s / 60:.1f} min (finished runs are skipped); the runs' own wall times add up to "
+        f"{sum(float(r['time'][-1]) for rs in groups.values() for r in rs) / 3600:.1f} h "
+        f"({len(methods)} methods x {seeds} seeds, run {os.cpu_count()} at a time).",
         "",
         f"Final return: mean episodic return over the last {window:,} steps of each run. CI: 95% percentile "
         "bootstrap over seeds. AUC: mean of the return curve over training (50k-step bins). Collapse: the "
