@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import binned_curve, bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
+from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
 from proxrl.config import TrainConfig
 from proxrl.experiments.runset import Unit, run_units, unit_status
+from proxrl.plotting import plot_metric
 
 R = dataclasses.replace
 
@@ -54,18 +55,11 @@ def units(args: argparse.Namespace, seeds: range) -> list[Unit]:
 
 
 def summarize(args: argparse.Namespace) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     out = Path(args.out)
-    edges = np.arange(0, args.total_steps + 1, 50_000)
-    rows, lines = [], []
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    rows, lines, groups = [], [], {}
     rows_by_name, sps_by_name, finals_by_name = {}, {}, {}
     for name in args.variants:
-        finals, curves, sps = [], [], []
+        finals, runs, sps = [], [], []
         for seed in range(args.seeds):
             p = out / f"{name}_seed{seed}.csv"
             if not p.exists():
@@ -73,7 +67,7 @@ def summarize(args: argparse.Namespace) -> None:
             m = read_metrics(p)
             finals.append(final_return(m["global_step"], m["episodic_return"]))
             sps.append(float(m["global_step"][-1] / m["time"][-1]))
-            curves.append(binned_curve(m["global_step"], m["episodic_return"], edges))
+            runs.append(m)
         if not finals:
             continue
         finals = np.array(finals)
@@ -87,19 +81,9 @@ def summarize(args: argparse.Namespace) -> None:
             + ", ".join(f"{v:.0f}" for v in finals)
             + f" | {np.median(sps):.0f} |"
         )
-        c = np.array(curves)
-        mid = (edges[:-1] + edges[1:]) / 2
-        mean = np.nanmean(c, axis=0)
-        ax.plot(mid, mean, label=f"{name} (n={len(finals)})")
-        if len(c) > 1:
-            boot = [bootstrap_ci(c[:, j][np.isfinite(c[:, j])], n_boot=2000) for j in range(c.shape[1])]
-            ax.fill_between(mid, [b[0] for b in boot], [b[1] for b in boot], alpha=0.2)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("episodic return")
-    ax.set_title(f"proxrl on {args.env}: mean over seeds, 95% bootstrap CI")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "curves.png", dpi=120)
+        groups[name] = runs
+    title = f"proxrl on {args.env}: mean over seeds, 95% bootstrap CI"
+    plot_metric(groups, "episodic_return", out / "curves.png", "episodic return", title)
     with open(out / "summary.csv", "w") as fh:
         fh.write("variant,seeds,final_mean,ci95_lo,ci95_hi,final_iqm,final_std\n")
         for r in rows:
