@@ -19,13 +19,13 @@ run: setup
 
 ## Lint (ruff) and run the test suite.
 test: setup
-	$(BIN)/ruff check proxrl tests bench
-	$(BIN)/ruff format --check proxrl tests bench
+	$(BIN)/ruff check proxrl tests bench experiments
+	$(BIN)/ruff format --check proxrl tests bench experiments
 	$(BIN)/pytest -q
 
 format: setup
-	$(BIN)/ruff format proxrl tests bench
-	$(BIN)/ruff check --fix proxrl tests bench
+	$(BIN)/ruff format proxrl tests bench experiments
+	$(BIN)/ruff check --fix proxrl tests bench experiments
 
 bench: setup
 	$(BIN)/python bench/run.py
