@@ -17,7 +17,19 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Statistic", "REGISTRY", "register", "entropy", "mean_action", "log_std", "std", "distribution", "value"]
+__all__ = [
+    "Statistic",
+    "REGISTRY",
+    "register",
+    "entropy",
+    "mean_action",
+    "log_std",
+    "std",
+    "distribution",
+    "value",
+    "value_variance",
+    "marginal_action_entropy",
+]
 
 StatFn = Callable[[Any, Any, jax.Array], Any]
 
@@ -94,3 +106,26 @@ def distribution(model: Any, params: Any, obs: jax.Array) -> tuple[jax.Array, ..
 def value(model: Any, params: Any, obs: jax.Array) -> jax.Array:
     """f(theta) = V_theta(s) for every state of the batch, shape (B,)."""
     return model.value(params, obs)
+
+
+@register("value_variance", "scalar", per_state=False)
+def value_variance(model: Any, params: Any, obs: jax.Array) -> jax.Array:
+    """f(theta) = Var_s[V_theta(s)] over the batch's states (the paper's "variance of expected reward")."""
+    return jnp.var(model.value(params, obs))
+
+
+@register("marginal_action_entropy", "scalar", per_state=False, needs_gaussian=True)
+def marginal_action_entropy(model: Any, params: Any, obs: jax.Array) -> jax.Array:
+    """Entropy of the action marginal under the batch's state occupancy, p(a) = E_s[pi(a|s)].
+
+    Approximated by the Gaussian with p's covariance, Sigma = Cov_s[mu(s)] + E_s[diag sigma(s)^2]:
+    f(theta) = 1/2 log det(2 pi e Sigma). It grows when the policy acts differently in different
+    visited states or more noisily in them (a state-occupancy-weighted exploration statistic).
+    """
+    mu, ls = model.dist(params, obs)
+    mu = mu.reshape(-1, mu.shape[-1])
+    centred = mu - mu.mean(axis=0)
+    cov = centred.T @ centred / mu.shape[0] + jnp.diag(jnp.mean(jnp.exp(2.0 * ls.reshape(-1, ls.shape[-1])), axis=0))
+    _, logdet = jnp.linalg.slogdet(cov)
+    d = mu.shape[-1]
+    return 0.5 * (logdet + d * jnp.log(2.0 * jnp.pi * jnp.e))
