@@ -13,9 +13,15 @@ $(BIN)/proxrl: pyproject.toml
 
 setup: $(BIN)/proxrl
 
-## Train PC-PPO on Hopper-v5 with the defaults (1M steps), writing runs/pc-ppo-hopper.
+RUN_DIR ?= runs/pc-ppo-hopper
+
+## Train PC-PPO on Hopper-v5 with the defaults (1M steps) into $(RUN_DIR); run again to resume it.
 run: setup
-	$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir runs/pc-ppo-hopper
+	@if [ -d $(RUN_DIR)/checkpoints ] && ls $(RUN_DIR)/checkpoints/ckpt_*.msgpack >/dev/null 2>&1; then \
+		$(BIN)/proxrl resume $(RUN_DIR); \
+	else \
+		$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir $(RUN_DIR); \
+	fi
 
 ## Lint (ruff) and run the test suite.
 test: setup
