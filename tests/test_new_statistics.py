@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from proxrl import ConstraintConfig, PPOConfig, TrainConfig, train
+from proxrl import ConstraintConfig, train
 from proxrl.nets import ActorCritic
 from proxrl.proximity import statistics
+from tests.conftest import small_config
 
 
 @pytest.fixture
@@ -59,16 +60,7 @@ def test_marginal_action_entropy_grows_with_state_dependence(model_params):
 
 @pytest.mark.parametrize("statistic", ["value_variance", "marginal_action_entropy"])
 def test_new_statistics_train_as_proximity_constraints(statistic):
-    cfg = TrainConfig(
-        env="InvertedPendulum-v5",
-        algo="pc-ppo",
-        total_steps=512,
-        num_envs=2,
-        ppo=PPOConfig(num_steps=128, num_minibatches=4, num_epochs=1),
-        proximity=ConstraintConfig(statistic=statistic, anchor="ema", k=0.1),
-        progress=False,
-        tensorboard=False,
-    )
+    cfg = small_config(algo="pc-ppo", proximity=ConstraintConfig(statistic=statistic, anchor="ema", k=0.1))
     m = train(cfg).metrics[-1]
     assert np.isfinite(m[f"proximity/{statistic}/distance"]) and m[f"proximity/{statistic}/distance"] >= 0
     assert jnp.isfinite(m["losses/total"])
