@@ -22,3 +22,15 @@ def emit(record: dict[str, Any]) -> None:
     """Print one JSON line (the last line of stdout is what bench/run.py reads)."""
     sys.stdout.write(json.dumps(record) + "\n")
     sys.stdout.flush()
+
+
+def rates(steps: int, wall: float, cpu: float) -> dict[str, float]:
+    """The throughput fields every contender reports: steps/s on the wall clock and per CPU-second."""
+    return {
+        "steps": steps,
+        "wall_s": wall,
+        "sps": steps / wall,
+        "cpu_s": cpu,
+        "sps_cpu": steps / cpu,
+        "cores_used": cpu / wall,
+    }

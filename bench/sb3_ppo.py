@@ -19,7 +19,7 @@ import time
 
 T_PROCESS = time.perf_counter()
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import emit, loadavg, peak_rss_mib  # noqa: E402
+from _common import emit, loadavg, peak_rss_mib, rates  # noqa: E402
 
 
 def main() -> None:
@@ -100,12 +100,7 @@ def main() -> None:
             "num_steps": args.num_steps,
             "threads": torch.get_num_threads(),
             "vecnormalize": args.vecnormalize,
-            "steps": steps,
-            "wall_s": wall,
-            "sps": steps / wall,
-            "cpu_s": cpu,
-            "sps_cpu": steps / cpu,
-            "cores_used": cpu / wall,
+            **rates(steps, wall, cpu),
             "rollout_s": rollout_s,
             "update_s": update_s,
             "import_s": t_imports,

@@ -15,7 +15,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _common import emit, loadavg, peak_rss_mib  # noqa: E402
+from _common import emit, loadavg, peak_rss_mib, rates  # noqa: E402
 
 
 def main() -> None:
@@ -52,12 +52,7 @@ def main() -> None:
             "kind": "sim",
             "env": args.env,
             "num_envs": args.num_envs,
-            "steps": steps,
-            "wall_s": wall,
-            "sps": steps / wall,
-            "cpu_s": cpu,
-            "sps_cpu": steps / cpu,
-            "cores_used": cpu / wall,
+            **rates(steps, wall, cpu),
             "episodes": episodes,
             "mean_episode_len": steps / max(episodes, 1),
             "peak_rss_mib": peak_rss_mib(),
