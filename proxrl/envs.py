@@ -59,8 +59,10 @@ def check_env_id(env_id: str) -> None:
         raise ConfigError("env", env_id, f"is not a registered Gymnasium id{closest(env_id, list(gym.registry))}")
 
 
-def make_vec_env(env_id: str, num_envs: int) -> gym.vector.VectorEnv:
+def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium") -> gym.vector.VectorEnv:
     """A SyncVectorEnv of ``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks."""
+    if backend != "gymnasium":
+        raise ConfigError("env_backend", backend, "is not implemented yet; use 'gymnasium'")
     check_env_id(env_id)
     envs = gym.make_vec(
         env_id,

@@ -122,7 +122,7 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(cfg.env, cfg.num_envs)
+    envs = make_vec_env(cfg.env, cfg.num_envs, cfg.env_backend)
     try:
         with _StopOnSignal() as stop:
             return _train(cfg, envs, callback, resume, stop)
@@ -334,7 +334,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
     ck = load_checkpoint(path)
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
-    envs = make_vec_env(cfg.env, 1)
+    envs = make_vec_env(cfg.env, 1, cfg.env_backend)
     model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
     obs_dim, act_dim = model.obs_dim, model.act_dim
     now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}
