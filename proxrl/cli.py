@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import tyro
 
@@ -144,22 +145,27 @@ def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
 
     result = resume(resume_dir) if resume_dir else train(cfg)
     cfg = result.config
-    last = result.metrics[-1] if result.metrics else {}
-    rets = [
-        m["charts/episodic_return"]
-        for m in result.metrics[-10:]
-        if m["charts/episodic_return"] == m["charts/episodic_return"]
-    ]
-    mean_ret = sum(rets) / len(rets) if rets else float("nan")
     if result.interrupted:
-        print(f"interrupted at {last.get('global_step', 0)} steps; checkpoint written: proxrl resume {cfg.run_dir}")
+        step = _last(result).get("global_step", 0)
+        print(f"interrupted at {step} steps; checkpoint written: proxrl resume {cfg.run_dir}")
         return 130
-    print(
-        f"done: {last.get('global_step', 0)} steps, {last.get('charts/sps', 0):.0f} steps/s, "
-        f"mean episodic return (last 10 iterations) {mean_ret:.1f}"
-        + (f", run dir {cfg.run_dir}" if cfg.run_dir else "")
-    )
+    for r in result.members or [result]:
+        last = _last(r)
+        rets = [m["charts/episodic_return"] for m in r.metrics[-10:] if not math.isnan(m["charts/episodic_return"])]
+        mean_ret = sum(rets) / len(rets) if rets else float("nan")
+        seed = f"seed {r.config.seed}: " if result.members else ""
+        sps = last.get("charts/sps", 0) * max(1, len(result.members))
+        print(
+            f"{seed}done: {last.get('global_step', 0)} steps, {sps:.0f} steps/s{' (all seeds)' if seed else ''}, "
+            f"mean episodic return (last 10 iterations) {mean_ret:.1f}"
+            + (f", run dir {r.config.run_dir}" if r.config.run_dir else "")
+        )
     return 0
+
+
+def _last(result: Any) -> dict[str, float]:
+    r = result.members[0] if result.members else result
+    return r.metrics[-1] if r.metrics else {}
 
 
 def _eval(args: EvalArgs) -> int:

@@ -154,6 +154,10 @@ class TrainConfig:
     one full-batch step per rollout and reads its other hyperparameters from --ppo.*."""
     seed: int = 0
     """Random seed (network init, sampling, env resets)."""
+    num_seeds: int = 1
+    """Train seeds seed, seed+1, ..., seed+num_seeds-1 together in one process: one vmapped update and one
+    policy call per vector step for all of them, num_seeds * num_envs envs; each seed writes its own run
+    directory run_dir/seed<s> (and run_dir/group.json describes the group)."""
     total_steps: int = 1_000_000
     """Total environment steps."""
     num_envs: int = 8
@@ -286,6 +290,9 @@ def validate(cfg: TrainConfig) -> None:
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
         raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
     _positive("num_envs", cfg.num_envs, integer=True)
+    _positive("num_seeds", cfg.num_seeds, integer=True)
+    if cfg.seed + cfg.num_seeds > 2**31:
+        raise ConfigError("num_seeds", cfg.num_seeds, f"seed + num_seeds must stay below 2**31 (seed is {cfg.seed})")
     _positive("total_steps", cfg.total_steps, integer=True)
     p = cfg.ppo
     _positive("ppo.learning_rate", p.learning_rate)

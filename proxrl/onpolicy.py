@@ -19,7 +19,7 @@ from proxrl.algos.ppo import Batch
 from proxrl.proximity import advance_anchors, advance_magnitudes, proximity_penalty
 from proxrl.updates import STEPS, StepContext
 
-__all__ = ["Rollout", "Learner", "gae", "explained_variance", "make_update"]
+__all__ = ["Rollout", "Learner", "gae", "explained_variance", "make_update", "act", "act_seeds", "split_seeds"]
 
 
 class Rollout(NamedTuple):
@@ -77,8 +77,12 @@ def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
     return jnp.where(var == 0, jnp.nan, 1.0 - jnp.var(target - pred) / var)
 
 
-def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda: float) -> Callable:
-    """Build the jitted ``update(learner, rollout) -> (learner, metrics)`` of one iteration."""
+def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda: float, num_seeds: int = 1) -> Callable:
+    """Build the jitted ``update(learner, rollout) -> (learner, metrics)`` of one iteration.
+
+    With ``num_seeds > 1`` the learner is stacked per seed (leading axis), the rollout holds the
+    seeds' env blocks side by side (T, num_seeds * E, ...), and the update is ``jax.vmap`` of the
+    single-seed one: every seed is updated independently, in one call."""
     step_fn = STEPS[ctx.constraints[0].cfg.update] if ctx.constraints else STEPS["fast"]
     model = ctx.model
 
@@ -124,7 +128,25 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
         new = Learner(params, opt_state, cstates, key, learner.iteration + 1)
         return new, metrics
 
-    return jax.jit(update, donate_argnums=(0,))
+    if num_seeds == 1:
+        return jax.jit(update, donate_argnums=(0,))
+
+    def update_seeds(learner: Learner, rollout: Rollout) -> tuple[Learner, dict[str, jax.Array]]:
+        return jax.vmap(update)(learner, split_seeds(rollout, num_seeds))
+
+    return jax.jit(update_seeds, donate_argnums=(0,))
+
+
+def split_seeds(rollout: Rollout, num_seeds: int) -> Rollout:
+    """(T, S * E, ...) env blocks -> (S, T, E, ...) per seed; ``last_obs`` (S * E, d) -> (S, E, d)."""
+
+    def split(x: jax.Array) -> jax.Array:
+        T, N = x.shape[:2]
+        return jnp.swapaxes(x.reshape((T, num_seeds, N // num_seeds) + x.shape[2:]), 0, 1)
+
+    last = rollout.last_obs
+    fields = [split(x) for x in rollout[:-1]]
+    return Rollout(*fields, last.reshape((num_seeds, last.shape[0] // num_seeds) + last.shape[1:]))
 
 
 @partial(jax.jit, static_argnums=0)
@@ -133,3 +155,12 @@ def act(model: Any, params: Any, obs: jax.Array, noise: jax.Array) -> jax.Array:
 
     One jitted call per vector step of the rollout."""
     return model.sample(model.dist(params, obs), noise)
+
+
+@partial(jax.jit, static_argnums=(0, 1))
+def act_seeds(model: Any, num_seeds: int, params: Any, obs: jax.Array, noise: jax.Array) -> jax.Array:
+    """:func:`act` for ``num_seeds`` seeds at once: params stacked per seed, obs and noise in env blocks
+    (S * E, ...); one call for every seed."""
+    blocks = lambda x: x.reshape((num_seeds, x.shape[0] // num_seeds) + x.shape[1:])  # noqa: E731
+    a = jax.vmap(lambda p, o, n: model.sample(model.dist(p, o), n))(params, blocks(obs), blocks(noise))
+    return a.reshape((obs.shape[0],) + a.shape[2:])

@@ -23,11 +23,21 @@ class ModelError(FloatingPointError):
 
 
 class Collector:
-    """Holds the environment side of training: envs, normaliser, current observation, episodes."""
+    """Holds the environment side of training: envs, normalisers, current observation, episodes.
 
-    def __init__(self, envs: Any, model: Any, normalizer: Normalizer, num_steps: int) -> None:
-        self.envs, self.model, self.normalizer = envs, model, normalizer
+    ``normalizers`` has one entry per seed trained in this process (one for a plain run): the
+    vector env then holds ``len(normalizers)`` consecutive blocks of ``num_envs / len(normalizers)``
+    envs, block ``s`` belonging to seed ``s`` with its own normaliser, episodes and step counter,
+    and ``policy(params, obs, noise)`` acts for all blocks in one call (params stacked per seed).
+    """
+
+    def __init__(
+        self, envs: Any, model: Any, normalizers: list[Normalizer], num_steps: int, policy: Any = None
+    ) -> None:
+        self.envs, self.model, self.normalizers = envs, model, normalizers
         T, N = num_steps, envs.num_envs
+        self.members, self.envs_per_member = len(normalizers), N // len(normalizers)
+        self.policy = policy or (lambda params, obs, noise: act(model, params, obs, noise))
         obs_dim = model.obs_dim
         self.continuous = model.kind == "gaussian"
         if self.continuous:
@@ -40,63 +50,82 @@ class Collector:
         self.trunc_buf = np.zeros((T, N), np.float32)
         self.final_buf = np.zeros((T, N, obs_dim), np.float32)
         self.ep_ret, self.ep_len = np.zeros(N), np.zeros(N, np.int64)
-        self.global_step = 0
+        self.global_step = 0  # environment steps of each seed (all seeds advance together)
         self.obs = np.zeros((N, obs_dim), np.float32)
 
-    def reset(self, seed: int) -> np.ndarray:
-        """Reset the envs with ``seed``; returns the raw first observation."""
-        raw, _ = self.envs.reset(seed=seed)
+    def _block(self, s: int) -> slice:
+        return slice(s * self.envs_per_member, (s + 1) * self.envs_per_member)
+
+    def _norm_obs(self, raw: np.ndarray) -> np.ndarray:
+        return np.concatenate([n.obs(raw[self._block(s)]) for s, n in enumerate(self.normalizers)])
+
+    def _norm_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        blocks = [self._block(s) for s in range(self.members)]
+        return np.concatenate([n.reward(reward[b], done[b]) for n, b in zip(self.normalizers, blocks, strict=True)])
+
+    def reset(self, seeds: list[int]) -> np.ndarray:
+        """Reset the envs, seed ``s``'s block with ``s, s+1, ...``; returns the raw first observation."""
+        E = self.envs_per_member
+        raw, _ = self.envs.reset(seed=[seed + j for seed in seeds for j in range(E)])
         check_finite_obs(raw, 0)
-        self.obs = self.normalizer.obs(raw)
+        self.obs = self._norm_obs(raw)
         return raw
 
-    def state_dict(self) -> dict[str, Any]:
-        """The loop state a checkpoint needs (arrays) and the env states (JSON, or None)."""
-        loop = {"obs": self.obs, "ep_ret": self.ep_ret, "ep_len": self.ep_len, "global_step": self.global_step}
-        return {"loop": loop, "env_states": get_env_states(self.envs)}
+    def state_dict(self, s: int = 0) -> dict[str, Any]:
+        """Seed ``s``'s loop state a checkpoint needs (arrays) and its env states (JSON, or None)."""
+        b = self._block(s)
+        loop = {"obs": self.obs[b], "ep_ret": self.ep_ret[b], "ep_len": self.ep_len[b], "global_step": self.global_step}
+        states = get_env_states(self.envs)
+        return {"loop": loop, "env_states": None if states is None else states[b]}
 
-    def load_state_dict(self, loop: dict[str, Any], env_states: list | None, raw: np.ndarray) -> bool:
-        """Restore after :meth:`reset`; returns False when the env state was not captured (envs stay reset)."""
-        self.global_step = int(loop["global_step"])
-        if env_states is None:
-            self.obs = self.normalizer.apply_obs(raw)
+    def load_state_dict(self, loops: list[dict[str, Any]], env_states: list[list | None], raw: np.ndarray) -> bool:
+        """Restore every seed's state after :meth:`reset`; returns False when an env state was not captured
+        (the envs then stay reset)."""
+        self.global_step = int(loops[0]["global_step"])
+        if any(st is None for st in env_states):
+            self.obs = np.concatenate([n.apply_obs(raw[self._block(s)]) for s, n in enumerate(self.normalizers)])
             return False
-        set_env_states(self.envs, env_states)
-        self.obs = np.array(loop["obs"], np.float32)
-        self.ep_ret, self.ep_len = np.array(loop["ep_ret"], np.float64), np.array(loop["ep_len"], np.int64)
+        set_env_states(self.envs, [st for states in env_states for st in states])
+        self.obs = np.concatenate([np.array(lp["obs"], np.float32) for lp in loops])
+        self.ep_ret = np.concatenate([np.array(lp["ep_ret"], np.float64) for lp in loops])
+        self.ep_len = np.concatenate([np.array(lp["ep_len"], np.int64) for lp in loops])
         return True
 
-    def collect(self, params: Any, noise: np.ndarray, iteration: int) -> tuple[Rollout, list[float], list[int]]:
-        """One rollout of ``num_steps`` vector steps; returns it and the returns/lengths of finished episodes."""
-        model, envs, norm = self.model, self.envs, self.normalizer
-        N = envs.num_envs
+    def collect(
+        self, params: Any, noise: np.ndarray, iteration: int
+    ) -> tuple[Rollout, list[list[float]], list[list[int]]]:
+        """One rollout of ``num_steps`` vector steps; returns it and, per seed, the returns and lengths of
+        the episodes that finished."""
+        envs, E = self.envs, self.envs_per_member
         self.final_buf.fill(0.0)
-        ep_returns, ep_lengths = [], []
+        ep_returns: list[list[float]] = [[] for _ in range(self.members)]
+        ep_lengths: list[list[int]] = [[] for _ in range(self.members)]
         obs = self.obs
         for t in range(self.obs_buf.shape[0]):
             self.obs_buf[t] = obs
-            a = np.asarray(act(model, params, obs, noise[t]))
+            a = np.asarray(self.policy(params, obs, noise[t]))
             if self.continuous and not np.isfinite(a).all():
                 raise ModelError(f"the policy produced a non-finite action at iteration {iteration + 1}, step {t}")
             self.act_buf[t] = a
             raw, reward, term, trunc, info = envs.step(np.clip(a, self.low, self.high) if self.continuous else a)
-            self.global_step += N
+            self.global_step += E
             check_finite_step(raw, reward, self.global_step)
             done = term | trunc
             self.ep_ret += reward
             self.ep_len += 1
             if done.any():
                 for i in np.flatnonzero(done):
-                    ep_returns.append(float(self.ep_ret[i]))
-                    ep_lengths.append(int(self.ep_len[i]))
+                    ep_returns[i // E].append(float(self.ep_ret[i]))
+                    ep_lengths[i // E].append(int(self.ep_len[i]))
                     if trunc[i] and not term[i]:  # bootstrap from the true final observation
+                        norm = self.normalizers[i // E]
                         self.final_buf[t, i] = norm.apply_obs(info["final_obs"][i][None])[0]
                 self.ep_ret[done] = 0.0
                 self.ep_len[done] = 0
-            self.rew_buf[t] = norm.reward(reward, done)
+            self.rew_buf[t] = self._norm_reward(reward, done)
             self.done_buf[t] = done
             self.trunc_buf[t] = trunc & ~term
-            obs = norm.obs(raw)
+            obs = self._norm_obs(raw)
         self.obs = obs
         rollout = Rollout(self.obs_buf, self.act_buf, self.rew_buf, self.done_buf, self.trunc_buf, self.final_buf, obs)
         return rollout, ep_returns, ep_lengths

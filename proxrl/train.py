@@ -40,13 +40,22 @@ from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import Normalizer, make_vec_env
 from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic, make_model
-from proxrl.onpolicy import Learner, make_update
+from proxrl.onpolicy import Learner, act_seeds, make_update
 from proxrl.proximity import build_constraints, init_constraint_states
 from proxrl.rollout import Collector, ModelError
 from proxrl.updates import StepContext, make_optimizer
 from proxrl.updates.common import learning_rate_schedule
 
-__all__ = ["train", "resume", "Result", "ModelError", "build_learner", "configure_jax", "load_run"]
+__all__ = [
+    "train",
+    "resume",
+    "Result",
+    "ModelError",
+    "build_learner",
+    "configure_jax",
+    "load_run",
+    "seed_configs",
+]
 
 
 @dataclass
@@ -60,6 +69,9 @@ class Result:
     metrics: list[dict[str, float]] = field(default_factory=list)
     run_dir: Path | None = None
     interrupted: bool = False
+    members: list[Result] = field(default_factory=list)
+    """One result per seed when ``num_seeds > 1`` (then ``learner`` is stacked per seed and
+    ``metrics`` empty)."""
 
     @property
     def params(self) -> Any:
@@ -108,8 +120,13 @@ def train(
     With ``cfg.run_dir`` set, writes ``config.json``, ``metrics.csv``, TensorBoard events under
     ``tb/`` and checkpoints under ``checkpoints/``; ``resume=True`` continues the run in
     ``cfg.run_dir`` exactly from its latest checkpoint. ``callback(iteration, metrics)`` runs after
-    every iteration. SIGINT/SIGTERM stop the run after the current iteration with a final
-    checkpoint (``Result.interrupted``).
+    every iteration (once per seed, with ``metrics["seed"]``, when ``cfg.num_seeds > 1``).
+    SIGINT/SIGTERM stop the run after the current iteration with a final checkpoint
+    (``Result.interrupted``).
+
+    ``cfg.num_seeds > 1`` trains that many seeds in this process; each seed is a run of its own in
+    ``run_dir/seed<s>`` (resumable together with ``proxrl resume run_dir``); ``Result.members``
+    holds one :class:`Result` per seed and ``Result.learner`` the stacked learner states.
     """
     validate(cfg)
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
@@ -122,7 +139,7 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(cfg.env, cfg.num_envs, cfg.env_backend)
+    envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend)
     try:
         with _StopOnSignal() as stop:
             return _train(cfg, envs, callback, resume, stop)
@@ -131,18 +148,62 @@ def train(
 
 
 def resume(run_dir: Path | str, callback: Callable[[int, dict[str, float]], None] | None = None) -> Result:
-    """Continue the run in ``run_dir`` from its latest checkpoint, bit-identically where envs allow."""
-    path = latest_checkpoint(Path(run_dir) / "checkpoints")
-    if path is None:
-        raise CheckpointError(f"no checkpoint found in {Path(run_dir) / 'checkpoints'}")
-    cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+    """Continue the run (or group of seeds) in ``run_dir`` from its latest checkpoint, bit-identically
+    where envs allow."""
+    group = Path(run_dir) / GROUP_FILE
+    if group.exists():
+        cfg = from_dict(json.loads(group.read_text())["config"])
+    else:
+        path = latest_checkpoint(Path(run_dir) / "checkpoints")
+        if path is None:
+            raise CheckpointError(f"no checkpoint found in {Path(run_dir) / 'checkpoints'}")
+        cfg = from_dict(load_checkpoint(path)["meta"]["config"])
     cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
     return train(cfg, callback, resume=True)
 
 
+GROUP_FILE = "group.json"
+
+
+def seed_configs(cfg: TrainConfig) -> list[TrainConfig]:
+    """The single-seed run of each seed of ``cfg`` (``cfg`` itself when ``num_seeds`` is 1): seed
+    ``cfg.seed + i`` writes to ``run_dir/seed<seed>``."""
+    if cfg.num_seeds == 1:
+        return [cfg]
+    out = []
+    for i in range(cfg.num_seeds):
+        seed = cfg.seed + i
+        run_dir = str(Path(cfg.run_dir) / f"seed{seed}") if cfg.run_dir else None
+        out.append(dataclasses.replace(cfg, seed=seed, num_seeds=1, run_dir=run_dir))
+    return out
+
+
 def _holds_run(run_dir: Path) -> bool:
+    if (run_dir / GROUP_FILE).exists():
+        return True
     metrics = run_dir / "metrics.csv"
     return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
+
+
+def _checkpoint_iterations(directory: Path) -> set[int]:
+    if not directory.is_dir():
+        return set()
+    return {int(p.name[5:13]) for p in directory.glob("ckpt_*.msgpack") if p.name[5:13].isdigit()}
+
+
+def _resume_checkpoints(members: list[TrainConfig]) -> list[Path]:
+    """Each seed's checkpoint of the latest iteration that every seed of the group has on disk."""
+    dirs = [Path(m.run_dir) / "checkpoints" for m in members]
+    if len(dirs) == 1:
+        path = latest_checkpoint(dirs[0])
+        if path is None:
+            raise CheckpointError(f"no checkpoint found in {dirs[0]}")
+        return [path]
+    common = set.intersection(*(_checkpoint_iterations(d) for d in dirs))
+    if not common:
+        raise CheckpointError(f"the seeds in {Path(members[0].run_dir).parent} have no checkpoint iteration in common")
+    it = max(common)
+    return [d / f"ckpt_{it:08d}.msgpack" for d in dirs]
 
 
 class _StopOnSignal:
@@ -168,104 +229,143 @@ class _StopOnSignal:
             signal.signal(sig, old)
 
 
+def _stack(trees: list[Any]) -> Any:
+    return trees[0] if len(trees) == 1 else jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def _unstack(tree: Any, s: int, num_seeds: int) -> Any:
+    return tree if num_seeds == 1 else jax.tree.map(lambda x: x[s], tree)
+
+
 def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
+    S = cfg.num_seeds
+    members = seed_configs(cfg)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
     model = make_model(cfg.policy, obs_space, act_space)
-    model, ctx, learner = build_learner(cfg, model.obs_dim, model.act_dim, model)
-    update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda)
-    normalizer = _normalizer(cfg, model.obs_dim)
-    collector = Collector(envs, model, normalizer, cfg.ppo.num_steps)
-    run_dir = Path(cfg.run_dir) if cfg.run_dir else None
-    meta = {"config": to_dict(cfg), "versions": _versions(), "obs_space": str(obs_space), "act_space": str(act_space)}
-    rollout_key = jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1)
+    built = [build_learner(m, model.obs_dim, model.act_dim, model) for m in members]
+    ctx = built[0][1]
+    learner = _stack([b[2] for b in built])
+    update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda, S)
+    normalizers = [_normalizer(m, model.obs_dim) for m in members]
+    policy = None if S == 1 else (lambda params, obs, noise: act_seeds(model, S, params, obs, noise))
+    collector = Collector(envs, model, normalizers, cfg.ppo.num_steps, policy)
+    run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
+    versions = _versions()
+    spaces = {"obs_space": str(obs_space), "act_space": str(act_space)}
+    metas = [{"config": to_dict(m), "versions": versions} | spaces for m in members]
+    rollout_keys = [jax.random.fold_in(jax.random.PRNGKey(m.seed), 1) for m in members]
     recent: deque[float] = deque(maxlen=20)
-    history: list[dict[str, float]] = []
+    histories: list[list[dict[str, float]]] = [[] for _ in members]
     start_iteration, elapsed_before = 0, 0.0
 
-    raw = collector.reset(cfg.seed)
+    raw = collector.reset([m.seed for m in members])
     if resume:
-        path = latest_checkpoint(run_dir / "checkpoints")
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {run_dir / 'checkpoints'}")
-        ck = load_checkpoint(path)
-        _check_spaces_match(path, ck["meta"], meta)
-        if ck["loop"] is None:
-            raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot be resumed")
-        learner = restore_learner(learner, ck["learner"], path)
-        normalizer.load_state_dict(ck["normalizer"])
-        start_iteration, elapsed_before = int(ck["loop"]["iteration"]), float(ck["loop"]["elapsed"])
-        if not collector.load_state_dict(ck["loop"], ck["meta"].get("env_states"), raw):
+        paths = _resume_checkpoints(members)
+        cks = [load_checkpoint(p) for p in paths]
+        loops, env_states, learners = [], [], []
+        for s, (path, ck) in enumerate(zip(paths, cks, strict=True)):
+            _check_spaces_match(path, ck["meta"], metas[s])
+            if ck["loop"] is None:
+                raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot resume")
+            learners.append(restore_learner(built[s][2], ck["learner"], path))
+            normalizers[s].load_state_dict(ck["normalizer"])
+            loops.append(ck["loop"])
+            env_states.append(ck["meta"].get("env_states"))
+        learner = _stack(learners)
+        start_iteration, elapsed_before = int(loops[0]["iteration"]), float(loops[0]["elapsed"])
+        if not collector.load_state_dict(loops, env_states, raw):
             warnings.warn(
                 f"the state of {cfg.env} could not be captured: resumed training starts from reset environments "
                 "and will not be bit-identical to an uninterrupted run",
                 stacklevel=3,
             )
-        history = truncate_metrics(run_dir / "metrics.csv", start_iteration)
-    logger = None
-    if run_dir is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        if not resume:
-            atomic_write_bytes(run_dir / "config.json", (json.dumps(meta, indent=2) + "\n").encode())
-        logger = RunLogger(run_dir, cfg.tensorboard, purge_step=collector.global_step + 1 if resume else None)
+        histories = [truncate_metrics(d / "metrics.csv", start_iteration) for d in run_dirs]
+    loggers: list[RunLogger] = []
+    if run_dirs[0] is not None:
+        if S > 1:
+            Path(cfg.run_dir).mkdir(parents=True, exist_ok=True)
+            group = {"config": to_dict(cfg), "seeds": [m.seed for m in members], "versions": versions}
+            atomic_write_bytes(Path(cfg.run_dir) / GROUP_FILE, (json.dumps(group, indent=2) + "\n").encode())
+        for d, meta in zip(run_dirs, metas, strict=True):
+            d.mkdir(parents=True, exist_ok=True)
+            if not resume:
+                atomic_write_bytes(d / "config.json", (json.dumps(meta, indent=2) + "\n").encode())
+            purge = collector.global_step + 1 if resume else None
+            loggers.append(RunLogger(d, cfg.tensorboard, purge_step=purge))
 
     def checkpoint(iteration: int) -> None:
-        state = collector.state_dict()
-        loop = state["loop"] | {"iteration": iteration, "elapsed": time.perf_counter() - start}
-        save_checkpoint(
-            run_dir / "checkpoints",
-            iteration,
-            learner,
-            normalizer.state_dict(),
-            meta | {"global_step": collector.global_step, "iteration": iteration, "env_states": state["env_states"]},
-            cfg.keep_checkpoints,
-            loop,
-        )
+        for s, (m, meta) in enumerate(zip(members, metas, strict=True)):
+            state = collector.state_dict(s)
+            loop = state.pop("loop") | {"iteration": iteration, "elapsed": time.perf_counter() - start}
+            save_checkpoint(
+                run_dirs[s] / "checkpoints",
+                iteration,
+                _unstack(learner, s, S),
+                normalizers[s].state_dict(),
+                meta | {"global_step": collector.global_step, "iteration": iteration} | state,
+                m.keep_checkpoints,
+                loop,
+            )
 
     start = time.perf_counter() - elapsed_before
     progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
     interrupted = False
+    T, E = cfg.ppo.num_steps, cfg.num_envs
     try:
         for it in range(start_iteration, cfg.num_iterations):
-            noise = np.asarray(model.noise(jax.random.fold_in(rollout_key, it), (cfg.ppo.num_steps, cfg.num_envs)))
+            noise = np.concatenate(
+                [np.asarray(model.noise(jax.random.fold_in(k, it), (T, E))) for k in rollout_keys], axis=1
+            )
             rollout, ep_returns, ep_lengths = collector.collect(learner.params, noise, it)
             learner, metrics = update(learner, rollout)
-            metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-            if cfg.nonfinite == "stop" and (
-                metrics["losses/nonfinite"] > 0 or not math.isfinite(metrics["losses/total"])
-            ):
-                raise ModelError(
-                    f"the model produced a non-finite loss or gradient at iteration {it + 1} "
-                    f"(loss {metrics['losses/total']}); the last checkpoint on disk is the last good state"
-                )
-            recent.extend(ep_returns)
+            metrics = jax.device_get(metrics)
             elapsed = time.perf_counter() - start
             global_step = collector.global_step
-            row = {
-                "iteration": it + 1,
-                "charts/episodic_return": float(np.mean(ep_returns)) if ep_returns else math.nan,
-                "charts/episodic_length": float(np.mean(ep_lengths)) if ep_lengths else math.nan,
-                "charts/episodes": len(ep_returns),
-                **metrics,
-                "charts/sps": global_step / elapsed,
-                "charts/time": elapsed,
-            }
-            history.append({"global_step": global_step} | row)
             last = it + 1 == cfg.num_iterations
-            if logger is not None:
-                logger.log(global_step, row)
-                if last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0):
-                    checkpoint(it + 1)
-            progress.update(global_step, row["charts/sps"], float(np.mean(recent)) if recent else math.nan)
-            if callback is not None:
+            rows = []
+            for s in range(S):
+                m = {k: float(v if S == 1 else v[s]) for k, v in metrics.items()}
+                if cfg.nonfinite == "stop" and (m["losses/nonfinite"] > 0 or not math.isfinite(m["losses/total"])):
+                    which = f" (seed {members[s].seed})" if S > 1 else ""
+                    raise ModelError(
+                        f"the model produced a non-finite loss or gradient at iteration {it + 1}{which} "
+                        f"(loss {m['losses/total']}); the last checkpoint on disk is the last good state"
+                    )
+                rets, lens = ep_returns[s], ep_lengths[s]
+                row = {
+                    "iteration": it + 1,
+                    "charts/episodic_return": float(np.mean(rets)) if rets else math.nan,
+                    "charts/episodic_length": float(np.mean(lens)) if lens else math.nan,
+                    "charts/episodes": len(rets),
+                    **m,
+                    "charts/sps": global_step / elapsed,
+                    "charts/time": elapsed,
+                }
+                histories[s].append({"global_step": global_step} | row)
+                if loggers:
+                    loggers[s].log(global_step, row)
+                rows.append(row if S == 1 else row | {"seed": members[s].seed})
+            recent.extend(r for rets in ep_returns for r in rets)
+            if loggers and (last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0)):
+                checkpoint(it + 1)
+            progress.update(global_step, S * global_step / elapsed, float(np.mean(recent)) if recent else math.nan)
+            for row in rows if callback is not None else ():
                 callback(it, row)
             if stop.requested and not last:
                 interrupted = True
                 break
     finally:
         progress.close()
-        if logger is not None:
-            logger.close()
-    return Result(cfg, model, learner, normalizer, history, run_dir, interrupted)
+        for lg in loggers:
+            lg.close()
+    results = [
+        Result(m, model, _unstack(learner, s, S), normalizers[s], histories[s], run_dirs[s], interrupted)
+        for s, m in enumerate(members)
+    ]
+    if S == 1:
+        return results[0]
+    group_dir = Path(cfg.run_dir) if cfg.run_dir else None
+    return Result(cfg, model, learner, normalizers[0], [], group_dir, interrupted, members=results)
 
 
 def _check_spaces_match(path: Path, saved: dict[str, Any], now: dict[str, Any]) -> None:
