@@ -37,6 +37,8 @@ def main() -> None:
     p.add_argument("--num-steps", type=int, default=256, help="steps per env per rollout")
     p.add_argument("--steps", type=int, default=40960, help="total env steps")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-seeds", type=int, default=1, help="seeds trained together in this process")
+    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "envpool"))
     p.add_argument("--no-phases", action="store_true", help="do not time the update separately")
     args = p.parse_args()
 
@@ -74,6 +76,8 @@ def main() -> None:
         env=args.env,
         algo=args.algo,
         seed=args.seed,
+        num_seeds=args.num_seeds,
+        env_backend=args.env_backend,
         total_steps=args.steps,
         num_envs=args.num_envs,
         run_dir=None,
@@ -88,6 +92,8 @@ def main() -> None:
     cpus: list[float] = []  # process CPU time (all threads) at the callback
 
     def callback(iteration: int, row: dict[str, float]) -> None:
+        if row.get("seed", args.seed) != args.seed:  # one record per iteration, not per seed
+            return
         times.append(float(row["charts/time"]))
         walls.append(time.perf_counter())
         cpus.append(time.process_time())
@@ -96,7 +102,7 @@ def main() -> None:
     ptrain.train(cfg, callback=callback)
     t1 = time.perf_counter()
 
-    batch = cfg.batch_size
+    batch = cfg.batch_size * cfg.num_seeds  # env steps per iteration, all seeds
     n_iter = len(times)
     steps = n_iter * batch
     iter_s = [times[0]] + [b - a for a, b in zip(times, times[1:], strict=False)]
@@ -106,12 +112,16 @@ def main() -> None:
     rec = {
         "contender": (
             f"proxrl {'PPO' if args.algo == 'ppo' else 'PC-PPO ' + args.update} {args.num_envs}x{args.num_steps}"
+            + (f" x {args.num_seeds} seeds" if args.num_seeds > 1 else "")
+            + (f" {args.env_backend}" if args.env_backend != "gymnasium" else "")
         ),
         "kind": "proxrl",
         "env": args.env,
         "algo": args.algo,
         "update": args.update if args.algo == "pc-ppo" else None,
         "num_envs": args.num_envs,
+        "num_seeds": args.num_seeds,
+        "env_backend": args.env_backend,
         "num_steps": args.num_steps,
         "iterations": n_iter,
         "steps": steps,
