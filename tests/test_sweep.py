@@ -46,6 +46,22 @@ def test_grid_times_random_samples(tmp_path):
     assert configurations(load_spec(spec)) == combos  # seeded
 
 
+def test_exclude_drops_matching_grid_cells_and_names_bad_keys(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        'exclude = [{algo = "ppo", "proximity.k" = 0.1}]\n'
+        '[grid]\nalgo = ["ppo", "pc-ppo"]\n"proximity.k" = [0.01, 0.1]\n'
+    )
+    combos = configurations(load_spec(spec))
+    assert len(combos) == 3 and {"algo": "ppo", "proximity.k": 0.1} not in combos
+    assert {"algo": "pc-ppo", "proximity.k": 0.1} in combos
+    spec.write_text(
+        'exclude = [{algo = "ppo", "proximity.kk" = 0.1}]\n[grid]\nalgo = ["ppo"]\n"proximity.k" = [0.01]\n'
+    )
+    with pytest.raises(ConfigError, match=r"exclude.proximity.kk.*must be a grid key"):
+        load_spec(spec)
+
+
 def _check_sweep(out, trials=4):
     manifest = json.loads((out / "sweep.json").read_text())
     assert len(manifest["trials"]) == trials

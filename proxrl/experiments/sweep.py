@@ -4,6 +4,8 @@ A spec is a small TOML file::
 
     name = "k-sweep"
     seeds = [0, 1, 2]                       # every configuration runs with each seed
+    exclude = [{algo = "ppo", "proximity.k" = 0.1}]   # optional (before the tables): drop the grid
+                                            # combinations matching every key of one entry
 
     [base]                                  # any TrainConfig fields; dotted names reach nested ones
     env = "InvertedPendulum-v5"
@@ -71,12 +73,20 @@ def load_spec(path: Path | str) -> dict[str, Any]:
         spec = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ConfigError("spec", str(path), f"must be a readable TOML file ({e})") from None
-    unknown = set(spec) - {"name", "seeds", "base", "grid", "random"}
+    unknown = set(spec) - {"name", "seeds", "base", "grid", "random", "exclude"}
     if unknown:
-        raise ConfigError("spec", sorted(unknown), "allowed sections are name, seeds, base, grid, random")
-    for key, values in spec.get("grid", {}).items():
+        raise ConfigError("spec", sorted(unknown), "allowed keys are name, seeds, base, grid, random, exclude")
+    grid = spec.get("grid", {})
+    for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise ConfigError(f"grid.{key}", values, "must be a non-empty list")
+    exclude = spec.get("exclude", [])
+    if not isinstance(exclude, list) or not all(isinstance(e, dict) and e for e in exclude):
+        raise ConfigError("exclude", exclude, "must be a list of non-empty tables of grid values")
+    for e in exclude:
+        for key in e:
+            if key not in grid:
+                raise ConfigError(f"exclude.{key}", e[key], f"must be a grid key{closest(key, list(grid))}")
     return spec
 
 
@@ -98,6 +108,8 @@ def configurations(spec: dict[str, Any]) -> list[dict[str, Any]]:
     """The list of override dicts (without seed) the spec describes."""
     grid = spec.get("grid", {})
     combos = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())] or [{}]
+    exclude = spec.get("exclude", [])
+    combos = [c for c in combos if not any(all(c.get(k) == v for k, v in e.items()) for e in exclude)]
     rand = dict(spec.get("random", {}))
     if rand:
         n = int(rand.pop("n", 1))
@@ -163,7 +175,7 @@ def run_sweep(
 
 
 def summarize_sweep(out: Path | str, window_fraction: float = 0.1) -> list[dict[str, Any]]:
-    """Per configuration: trials, final return mean / IQM / 95% CI; writes OUT/summary.csv, best first."""
+    """Per configuration: finished trials, final return mean / IQM / 95% CI; writes OUT/summary.csv, best first."""
     out = Path(out)
     manifest = json.loads((out / "sweep.json").read_text())
     groups: dict[str, dict[str, Any]] = {}
@@ -174,7 +186,10 @@ def summarize_sweep(out: Path | str, window_fraction: float = 0.1) -> list[dict[
         if not csv_path.exists():
             continue
         m = read_metrics(csv_path)
-        total = from_dict(t["config"]).total_steps
+        cfg = from_dict(t["config"])
+        total = cfg.total_steps
+        if not len(m["global_step"]) or m["global_step"].max() < cfg.num_iterations * cfg.batch_size:
+            continue  # unfinished trial (still running or interrupted): its return is not final
         g = groups.setdefault(t["config_id"], {"overrides": t["overrides"], "finals": []})
         g["finals"].append(final_return(m["global_step"], m["episodic_return"], max(1, int(total * window_fraction))))
     rows = []
