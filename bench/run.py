@@ -48,6 +48,13 @@ PROXRL_PY = ROOT / ".venv" / "bin" / "python"
 SB3_PY = BENCH / ".venv-sb3" / "bin" / "python"
 SB3_NAME = "SB3 PPO 1x2048"
 SIM_NAME = "sim 8 envs"
+SIM_ENVPOOL = "sim 8 envs envpool"
+
+
+def sim_for(name: str) -> str:
+    """The bare simulator a contender is compared with: the same env backend."""
+    return SIM_ENVPOOL if name.endswith("envpool") else SIM_NAME
+
 
 CSV_FIELDS = [
     "round",
@@ -85,8 +92,15 @@ CSV_FIELDS = [
 ]
 
 
-def contenders(steps: int, sim_steps: int) -> list[tuple[str, list[str]]]:
+def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[str, list[str]]]:
     px = [str(PROXRL_PY), str(BENCH / "proxrl_run.py"), "--steps", str(steps)]
+    sim = [str(PROXRL_PY), str(BENCH / "sim.py"), "--num-envs", "8", "--steps", str(sim_steps)]
+    ep = ["--env-backend", "envpool"]
+    extra = [
+        (SIM_ENVPOOL, sim + ep),
+        ("proxrl PPO 8x256 envpool", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + ep),
+        ("proxrl PC-PPO fast 8x256 envpool", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"] + ep),
+    ]
     return [
         (SIM_NAME, [str(PROXRL_PY), str(BENCH / "sim.py"), "--num-envs", "8", "--steps", str(sim_steps)]),
         (SB3_NAME, [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps), "--num-envs", "1"]),
@@ -94,7 +108,7 @@ def contenders(steps: int, sim_steps: int) -> list[tuple[str, list[str]]]:
         ("proxrl PPO 1x2048", px + ["--algo", "ppo", "--num-envs", "1", "--num-steps", "2048"]),
         ("proxrl PC-PPO fast 8x256", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"]),
         ("proxrl PC-PPO exact 8x256", px + ["--algo", "pc-ppo", "--update", "exact", "--num-envs", "8"]),
-    ]
+    ] + (extra if envpool else [])
 
 
 def source_hash(pkg: Path) -> str:
@@ -299,7 +313,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "",
         "- **sim**: `proxrl.envs.make_vec_env('Hopper-v5', 8)` (gymnasium SyncVectorEnv, SAME_STEP autoreset) "
         "stepped with pre-sampled uniform random actions; no policy. Random actions end an episode every ~23 "
-        "steps, so it includes frequent resets. This is the ceiling for proxrl's 8-env rollout.",
+        "steps, so it includes frequent resets. This is the ceiling for proxrl's 8-env rollout. "
+        "*sim 8 envs envpool*: the same with `env_backend='envpool'` (EnvPool's C++ Hopper-v5 behind proxrl's "
+        "same-step-autoreset adapter, docs/envpool.md); the *envpool* trainers' *× sim* is against it.",
         "- **SB3 PPO**: stable-baselines3 `PPO('MlpPolicy')`, 1 env (DummyVecEnv + Monitor), n_steps=2048, "
         "batch_size=64, n_epochs=10, device cpu, `torch.set_num_threads(1)` (see "
         "shared/research/peers-throughput.md: the default 2 OpenMP threads collapse on this shared machine), "
@@ -338,9 +354,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
                 [
                     n,
                     mmm([r["sps"] for r in rs]),
-                    mmm([r.get("sps_incl_compile") or r["sps"] for r in rs]) if n != SIM_NAME else "–",
+                    mmm([r.get("sps_incl_compile") or r["sps"] for r in rs]) if not n.startswith("sim ") else "–",
                     mmm(same_round_ratio(n, SB3_NAME), 2, "×") if by.get(SB3_NAME) else "n/a",
-                    mmm(same_round_ratio(n, SIM_NAME), 2, "×") if by.get(SIM_NAME) else "n/a",
+                    mmm(same_round_ratio(n, sim_for(n)), 2, "×") if by.get(sim_for(n)) else "n/a",
                     mmm([r.get("sps_cpu") for r in rs]),
                     mmm([r.get("cores_used") for r in rs], 2),
                     mmm([r["peak_rss_mib"] for r in rs]),
@@ -377,15 +393,15 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
     for n in names:
         if by[n]:
             to_sb3 = mmm(same_round_ratio(n, SB3_NAME, "sps_cpu"), 2, "×") if by.get(SB3_NAME) else "n/a"
-            to_sim = mmm(same_round_ratio(n, SIM_NAME, "sps_cpu"), 2, "×") if by.get(SIM_NAME) else "n/a"
+            to_sim = mmm(same_round_ratio(n, sim_for(n), "sps_cpu"), 2, "×") if by.get(sim_for(n)) else "n/a"
             lines.append(f"| {n} | {to_sb3} | {to_sim} |")
     odd = []
     for n in names:
-        if n == SIM_NAME or not by.get(SIM_NAME):
+        if n.startswith("sim ") or not by.get(sim_for(n)):
             continue
         for rd in rounds:
             mine = [r for r in by[n] if r["round"] == rd]
-            sim = [r for r in by[SIM_NAME] if r["round"] == rd]
+            sim = [r for r in by[sim_for(n)] if r["round"] == rd]
             if mine and sim and mine[0]["sps"] > sim[0]["sps"]:
                 cores = f"{fmt(mine[0].get('cores_used'), 2)} vs {fmt(sim[0].get('cores_used'), 2)} cores"
                 odd.append(f"{n} in round {rd} ({cores})")
@@ -499,6 +515,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=40960, help="env steps per trainer run (multiple of 2048)")
     p.add_argument("--sim-steps", type=int, default=None, help="env steps of the bare simulator (default --steps)")
     p.add_argument("--only", nargs="*", default=None, help="substrings: run only the contenders matching one")
+    p.add_argument("--envpool", action="store_true", help="add the EnvPool contenders (needs proxrl[envpool])")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "bench")
     p.add_argument("--timeout", type=float, default=900.0, help="seconds per run")
     p.add_argument("--no-snapshot", action="store_true", help="run the live proxrl/ tree, not a frozen copy")
@@ -520,7 +537,7 @@ def main() -> None:
     if not SB3_PY.exists():
         p.error(f"{SB3_PY} is missing: run `bash bench/setup_sb3.sh` first")
     sim_steps = args.sim_steps or args.steps
-    plan = contenders(args.steps, sim_steps)
+    plan = contenders(args.steps, sim_steps, args.envpool)
     if args.only:
         plan = [(n, c) for n, c in plan if any(s.lower() in n.lower() for s in args.only)]
     args.out.mkdir(parents=True, exist_ok=True)

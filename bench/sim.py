@@ -24,6 +24,7 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=8)
     p.add_argument("--steps", type=int, default=40960, help="total env steps (all envs together)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "envpool"))
     args = p.parse_args()
 
     import numpy as np
@@ -32,7 +33,7 @@ def main() -> None:
     from proxrl.envs import make_vec_env
 
     load_before = loadavg()
-    envs = make_vec_env(args.env, args.num_envs)
+    envs = make_vec_env(args.env, args.num_envs, args.env_backend)
     space = envs.single_action_space
     n_calls = max(1, args.steps // args.num_envs)
     rng = np.random.default_rng(args.seed)
@@ -48,7 +49,7 @@ def main() -> None:
     steps = n_calls * args.num_envs
     emit(
         {
-            "contender": f"sim {args.num_envs} envs",
+            "contender": f"sim {args.num_envs} envs" + ("" if args.env_backend == "gymnasium" else " envpool"),
             "kind": "sim",
             "env": args.env,
             "num_envs": args.num_envs,
