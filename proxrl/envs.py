@@ -1,5 +1,8 @@
 """Vectorised Gymnasium environments, checks, and running normalisation statistics.
 
+``make_vec_env(..., backend="envpool")`` gives EnvPool's envs behind the same API
+(:mod:`proxrl.envpool_backend`).
+
 Environments autoreset in SAME_STEP mode: when an episode ends, ``step`` returns the first
 observation of the next episode and the true final observation in ``info['final_obs']``, so a
 time-limit truncation can be bootstrapped from the value of the real final state.
@@ -60,16 +63,22 @@ def check_env_id(env_id: str) -> None:
 
 
 def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium") -> gym.vector.VectorEnv:
-    """A SyncVectorEnv of ``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks."""
-    if backend != "gymnasium":
-        raise ConfigError("env_backend", backend, "is not implemented yet; use 'gymnasium'")
-    check_env_id(env_id)
-    envs = gym.make_vec(
-        env_id,
-        num_envs=num_envs,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-    )
+    """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: a Gymnasium
+    SyncVectorEnv, or with ``backend="envpool"`` an :class:`proxrl.envpool_backend.EnvPoolVectorEnv`."""
+    if backend == "envpool":
+        from proxrl.envpool_backend import EnvPoolVectorEnv
+
+        envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
+    elif backend == "gymnasium":
+        check_env_id(env_id)
+        envs = gym.make_vec(
+            env_id,
+            num_envs=num_envs,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+        )
+    else:
+        raise ConfigError("env_backend", backend, "must be 'gymnasium' or 'envpool'")
     try:
         check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
         probe_env(env_id, envs)
@@ -80,16 +89,15 @@ def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium") -> gym.
 
 
 def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
-    """One reset and one random step of the first sub-env, checked against the declared spaces
-    (training resets again with its seed).
+    """One reset and one random step, checked against the declared spaces: of the first sub-env of a
+    SyncVectorEnv, or of the whole vector (its env 0) for a vector env without ``.envs`` such as
+    EnvPool's (training resets again with its seed).
 
     Raises :class:`EnvError` naming the env and what is wrong, instead of an error from deep inside
     Gymnasium or a silent NaN run later.
     """
-    env = envs.envs[0] if hasattr(envs, "envs") else None
-    if env is None:
-        return
-    space = env.observation_space
+    sub = envs.envs[0] if hasattr(envs, "envs") else None
+    env = sub if sub is not None else envs
     try:
         obs, _ = env.reset(seed=0)
         out = env.step(env.action_space.sample())
@@ -98,6 +106,15 @@ def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
     if not isinstance(out, tuple) or len(out) != 5:
         n = len(out) if isinstance(out, tuple) else type(out).__name__
         raise EnvError(f"environment {env_id}: step returned {n} values; Gymnasium's API needs 5")
+    space, reward = envs.single_observation_space, np.asarray(out[1])
+    if sub is not None:
+        space = sub.observation_space
+    else:  # a vector: check env 0's row
+        n = envs.num_envs
+        for what, o in (("reset", obs), ("step", out[0]), ("step reward", reward)):
+            if np.shape(o)[:1] != (n,):
+                raise EnvError(f"environment {env_id}: {what} returned a batch of shape {np.shape(o)}, not {n} envs")
+        obs, out, reward = np.asarray(obs)[0], (np.asarray(out[0])[0], *out[1:]), reward[0]
     for what, o in (("reset", obs), ("step", out[0])):
         o = np.asarray(o)
         if o.shape != space.shape:
@@ -109,7 +126,6 @@ def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
             raise EnvError(f"environment {env_id}: {what} returned observations of dtype {o.dtype}; numbers needed")
         if not np.isfinite(o).all():
             raise EnvError(f"environment {env_id}: {what} returned a non-finite observation (env 0, step 0)")
-    reward = np.asarray(out[1])
     if reward.shape != () or not np.issubdtype(reward.dtype, np.number):
         raise EnvError(f"environment {env_id}: step returned reward {out[1]!r}; a number is needed")
     if not np.isfinite(reward):
