@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 $(BIN)/proxrl: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip -q
-	$(BIN)/pip install -q -e ".[dev,ray,envpool]"
+	$(BIN)/pip install -q -e ".[dev,ray,envpool,mjx]"
 	touch $(BIN)/proxrl
 
 setup: $(BIN)/proxrl
