@@ -285,8 +285,10 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
     on-device run of ``cfg``.
 
     ``env`` defaults to ``proxrl.jax_envs.make(cfg.env)``; ``run`` performs the iterations numbered
-    by the int32 vector ``iterations`` (0-based; those >= ``cfg.num_iterations`` are skipped and
-    give NaN metrics) as one ``lax.scan``, and donates its carry.
+    by the int32 vector ``iterations`` (0-based) as one ``lax.scan`` and donates its carry. When
+    ``iterations_per_call`` does not divide ``cfg.num_iterations``, iterations numbered
+    ``>= cfg.num_iterations`` are skipped (NaN metrics), so the last, partial call needs no second
+    compile.
     """
     validate(cfg)
     if cfg.num_seeds != 1:
@@ -336,8 +338,11 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
     def maybe_iteration(c: Carry, it: jax.Array) -> tuple[Carry, dict[str, jax.Array]]:
         return jax.lax.cond(it < num_iterations, iteration, skip, c, it)
 
+    # the skip branch only where a last call is partial: it costs ~10% more compile time on the CPU
+    body = iteration if num_iterations % iterations_per_call == 0 else maybe_iteration
+
     def run(c: Carry, iterations: jax.Array) -> tuple[Carry, dict[str, jax.Array]]:
-        return jax.lax.scan(maybe_iteration, c, iterations)
+        return jax.lax.scan(body, c, iterations)
 
     return Trainer(
         cfg, env, model, norm, jax.jit(init), jax.jit(run, donate_argnums=(0,)), learner, iterations_per_call
