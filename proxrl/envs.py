@@ -132,6 +132,17 @@ def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
         raise EnvError(f"environment {env_id}: step returned a non-finite reward {out[1]}")
 
 
+def _mean_var(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """``(x.mean(axis=0), x.var(axis=0), len(x))`` with NumPy's own operations in NumPy's order (so the
+    same bits), without the Python overhead of ``np.mean`` / ``np.var`` (they ran once per env step)."""
+    if x.dtype.kind not in "fc":
+        x = x.astype(np.float64)  # as np.mean / np.var do for integers and booleans
+    n = x.shape[0]
+    mean = np.add.reduce(x, axis=0) / n
+    d = x - mean
+    return mean, np.add.reduce(np.multiply(d, d, out=d), axis=0) / n, n
+
+
 @dataclass
 class RunningMeanStd:
     """Running mean and variance (Chan et al. parallel update), float64."""
@@ -149,7 +160,7 @@ class RunningMeanStd:
 
     def update(self, x: np.ndarray) -> None:
         """Merge the batch ``x`` (first axis = samples)."""
-        b_mean, b_var, b_count = x.mean(axis=0), x.var(axis=0), x.shape[0]
+        b_mean, b_var, b_count = _mean_var(x)
         delta = b_mean - self.mean
         tot = self.count + b_count
         self.mean = self.mean + delta * b_count / tot

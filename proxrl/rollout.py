@@ -57,9 +57,13 @@ class Collector:
         return slice(s * self.envs_per_member, (s + 1) * self.envs_per_member)
 
     def _norm_obs(self, raw: np.ndarray) -> np.ndarray:
+        if self.members == 1:
+            return self.normalizers[0].obs(raw)
         return np.concatenate([n.obs(raw[self._block(s)]) for s, n in enumerate(self.normalizers)])
 
     def _norm_reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
+        if self.members == 1:
+            return self.normalizers[0].reward(reward, done)
         blocks = [self._block(s) for s in range(self.members)]
         return np.concatenate([n.reward(reward[b], done[b]) for n, b in zip(self.normalizers, blocks, strict=True)])
 
