@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -260,6 +261,14 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
     _positive(f"{prefix}.exact.max_steps", c.exact.max_steps, integer=True)
     _positive(f"{prefix}.exact.tol", c.exact.tol)
     _in_range(f"{prefix}.exact.step_size", c.exact.step_size, 1e-6, 1.0)
+    follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
+    if follows_params and c.update == "fast" and c.anchor_every == "step" and c.k > 0:
+        warnings.warn(
+            f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
+            f"(anchor={c.anchor!r}, decay={c.decay}, anchor_every='step') makes the penalty's gradient zero: "
+            "the constraint has no effect. Use anchor_every='iteration', an EMA decay > 0, or update='exact'.",
+            stacklevel=3,
+        )
     stat = statistics.REGISTRY[c.statistic]
     dist = distances.REGISTRY[c.distance]
     if dist.needs_distribution and stat.kind != "distribution":

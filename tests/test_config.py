@@ -77,3 +77,23 @@ def test_unsupported_observation_space_is_refused_clearly():
 def test_config_round_trips_through_dict():
     cfg = _cfg(extra_constraints=(ConstraintConfig(statistic="mean_action", k=0.1),))
     assert from_dict(to_dict(cfg)) == cfg
+
+
+def test_a_fast_update_whose_anchor_follows_the_params_every_step_warns():
+    import warnings
+
+    from proxrl import ConstraintConfig
+    from proxrl.config import validate_constraint
+
+    for c in (ConstraintConfig(anchor="previous"), ConstraintConfig(anchor="ema", decay=0.0)):
+        with pytest.warns(UserWarning, match="gradient zero"):
+            validate_constraint(c)
+    for c in (
+        ConstraintConfig(anchor="previous", anchor_every="iteration"),
+        ConstraintConfig(anchor="previous", update="exact"),
+        ConstraintConfig(anchor="ema", decay=0.99),
+        ConstraintConfig(anchor="previous", k=0.0),
+    ):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            validate_constraint(c)
