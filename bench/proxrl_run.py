@@ -56,6 +56,8 @@ def main() -> None:
     from proxrl.config import ConstraintConfig, PPOConfig, TrainConfig
 
     update_times: list[float] = []
+    inner = {"env": 0.0, "policy": 0.0}  # cumulative seconds in env.step / the policy call
+    marks: list[dict[str, float]] = []  # ``inner`` at the end of each iteration
     if not args.no_phases:
         make_update = ptrain.make_update
 
@@ -71,6 +73,34 @@ def main() -> None:
             return timed
 
         ptrain.make_update = timed_make_update
+
+        # inside the rollout: time env.step and the policy call (single-seed runs use rollout.act)
+        import numpy as np
+
+        import proxrl.rollout as prollout
+
+        make_vec_env, act = ptrain.make_vec_env, prollout.act
+
+        def timed_make_vec_env(*a, **k):
+            envs = make_vec_env(*a, **k)
+            step = envs.step
+
+            def timed_step(actions):
+                t = time.perf_counter()
+                out = step(actions)
+                inner["env"] += time.perf_counter() - t
+                return out
+
+            envs.step = timed_step
+            return envs
+
+        def timed_act(*a):
+            t = time.perf_counter()
+            out = np.asarray(act(*a))
+            inner["policy"] += time.perf_counter() - t
+            return out
+
+        ptrain.make_vec_env, prollout.act = timed_make_vec_env, timed_act
 
     cfg = TrainConfig(
         env=args.env,
@@ -95,6 +125,7 @@ def main() -> None:
         if row.get("seed", args.seed) != args.seed:  # one record per iteration, not per seed
             return
         times.append(float(row["charts/time"]))
+        marks.append(dict(inner))
         walls.append(time.perf_counter())
         cpus.append(time.process_time())
 
@@ -159,6 +190,11 @@ def main() -> None:
             "update_s": sum(update_times[1:]),
             "rollout_s": sum(rollout[1:]),
         }
+        if inner["env"] > 0 and n_iter > 1:  # steady state: iterations 2..n
+            rec |= {
+                "env_s": marks[-1]["env"] - marks[0]["env"],
+                "policy_s": marks[-1]["policy"] - marks[0]["policy"],
+            }
     emit(rec)
 
 

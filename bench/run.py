@@ -81,6 +81,8 @@ CSV_FIELDS = [
     "rollout_s",
     "update_s",
     "first_update_s",
+    "env_s",
+    "policy_s",
     "first_rollout_s",
     "import_s",
     "process_s",
@@ -416,8 +418,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "",
         "### Per-iteration phases (steady state, median over rounds)",
         "",
-        "| contender | rollout s / 2048 steps | update s / 2048 steps | rollout steps/s |",
-        "|---|---|---|---|",
+        "| contender | rollout s / 2048 steps | of it: env.step | policy call | other host work | "
+        "update s / 2048 steps | rollout steps/s |",
+        "|---|---|---|---|---|---|---|",
     ]
     for n in names:
         rs = [r for r in by[n] if isinstance(r.get("rollout_s"), float) and isinstance(r.get("update_s"), float)]
@@ -426,10 +429,18 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         per = [2048.0 / (r["steps"] - (2048 if r.get("first_iter_s") is not None else 0)) for r in rs]
         ro = [r["rollout_s"] * p for r, p in zip(rs, per, strict=True)]
         up = [r["update_s"] * p for r, p in zip(rs, per, strict=True)]
-        lines.append(f"| {n} | {mmm(ro, 3)} | {mmm(up, 3)} | {mmm([2048.0 / x for x in ro])} |")
+        timed = [(r, p) for r, p in zip(rs, per, strict=True) if isinstance(r.get("env_s"), float)]
+        env = [r["env_s"] * p for r, p in timed]
+        pol = [r["policy_s"] * p for r, p in timed]
+        other = [(r["rollout_s"] - r["env_s"] - r["policy_s"]) * p for r, p in timed]
+        parts = [mmm(x, 3) if x else "–" for x in (env, pol, other)]
+        lines.append(f"| {n} | {mmm(ro, 3)} | {' | '.join(parts)} | {mmm(up, 3)} | {mmm([2048.0 / x for x in ro])} |")
     lines += [
         "",
-        "SB3's phases cover all its iterations (it has no compile step); proxrl's leave out iteration 1.",
+        "SB3's phases cover all its iterations (it has no compile step); proxrl's leave out iteration 1. "
+        "Inside proxrl's rollout, *env.step* and *policy call* are timed around each call (the policy "
+        "call includes the transfer of the action back to NumPy); *other host work* is the rest: running "
+        "normalisation, buffer writes, finite checks, episode bookkeeping.",
         "",
         "## Load average (1 min) before each run",
         "",
