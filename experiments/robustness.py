@@ -38,7 +38,7 @@ from proxrl.analysis import (
     read_metrics,
 )
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import run_sweep
+from proxrl.experiments.sweep import run_sweep, trial_finished
 
 METHODS = ("ppo", "pc-ppo")
 LR, LS = "ppo.learning_rate", "policy.log_std_init"
@@ -58,10 +58,6 @@ def run_row(method: str, lr: float, ls: float, seed: int, m: dict[str, np.ndarra
     }
 
 
-def finished(m: dict[str, np.ndarray], cfg) -> bool:
-    return len(m["global_step"]) > 0 and m["global_step"].max() >= cfg.num_iterations * cfg.batch_size
-
-
 def collect(sweep: Path, reference: Path, seeds: list[int]) -> list[dict]:
     rows = []
     manifest = json.loads((sweep / "sweep.json").read_text())
@@ -71,7 +67,7 @@ def collect(sweep: Path, reference: Path, seeds: list[int]) -> list[dict]:
             continue
         cfg = from_dict(t["config"])
         m = read_metrics(path)
-        if finished(m, cfg):
+        if trial_finished(m, cfg):
             o = t["overrides"]
             rows.append(run_row(o["algo"], o[LR], o[LS], t["seed"], m, cfg.total_steps))
     default = from_dict(manifest["trials"][0]["config"])

@@ -21,7 +21,7 @@ import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_return, iqm, read_metrics
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import load_spec, run_sweep
+from proxrl.experiments.sweep import load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
 
 
@@ -33,7 +33,7 @@ def finished_runs(sweep: Path) -> list[tuple[dict, dict]]:
         if not path.exists():
             continue
         cfg, m = from_dict(t["config"]), read_metrics(path)
-        if len(m["global_step"]) and m["global_step"].max() >= cfg.num_iterations * cfg.batch_size:
+        if trial_finished(m, cfg):
             out.append((t, m))
     return out
 

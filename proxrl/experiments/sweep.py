@@ -44,7 +44,7 @@ from proxrl.analysis import bootstrap_ci, final_return, iqm, read_metrics
 from proxrl.config import ConfigError, TrainConfig, closest, from_dict, to_dict, validate
 from proxrl.experiments.runset import Unit, run_units
 
-__all__ = ["load_spec", "apply_overrides", "sweep_units", "run_sweep", "summarize_sweep"]
+__all__ = ["load_spec", "apply_overrides", "sweep_units", "run_sweep", "summarize_sweep", "trial_finished"]
 
 
 def apply_overrides(cfg: Any, overrides: dict[str, Any]) -> Any:
@@ -174,6 +174,12 @@ def run_sweep(
     return out
 
 
+def trial_finished(metrics: dict[str, np.ndarray], cfg: TrainConfig) -> bool:
+    """Whether a run's metrics reach its last iteration (``num_iterations * batch_size`` steps)."""
+    steps = metrics["global_step"]
+    return len(steps) > 0 and steps.max() >= cfg.num_iterations * cfg.batch_size
+
+
 def summarize_sweep(out: Path | str, window_fraction: float = 0.1) -> list[dict[str, Any]]:
     """Per configuration: finished trials, final return mean / IQM / 95% CI; writes OUT/summary.csv, best first."""
     out = Path(out)
@@ -188,8 +194,8 @@ def summarize_sweep(out: Path | str, window_fraction: float = 0.1) -> list[dict[
         m = read_metrics(csv_path)
         cfg = from_dict(t["config"])
         total = cfg.total_steps
-        if not len(m["global_step"]) or m["global_step"].max() < cfg.num_iterations * cfg.batch_size:
-            continue  # unfinished trial (still running or interrupted): its return is not final
+        if not trial_finished(m, cfg):
+            continue  # still running or interrupted: its return is not final
         g = groups.setdefault(t["config_id"], {"overrides": t["overrides"], "finals": []})
         g["finals"].append(final_return(m["global_step"], m["episodic_return"], max(1, int(total * window_fraction))))
     rows = []
