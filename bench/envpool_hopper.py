@@ -285,6 +285,16 @@ def random_stats(episodes: int) -> None:
     )
 
 
+def _steps_to_end(env) -> tuple[int, np.ndarray, np.ndarray]:
+    """Step a 1-env vector env with zero actions until its episode ends: (steps, terminated, truncated)."""
+    n = 0
+    while True:
+        _, _, te, tr, _ = env.step(np.zeros((1, 3)))
+        n += 1
+        if te[0] or tr[0]:
+            return n, te, tr
+
+
 def time_limit() -> None:
     section("time limit")
     g = gym.make(ENV, terminate_when_unhealthy=False)
@@ -298,12 +308,7 @@ def time_limit() -> None:
     print(f"gymnasium, terminate_when_unhealthy=False: episode ends at step {n}, terminated={te} truncated={tr}")
     p = pool(1, [0], terminate_when_unhealthy=False)
     p.reset()
-    n = 0
-    while True:
-        _, _, te, tr, info = p.step(np.zeros((1, 3)))
-        n += 1
-        if te[0] or tr[0]:
-            break
+    n, te, tr = _steps_to_end(p)
     print(
         f"envpool bare, terminate_when_unhealthy=False: episode ends at step {n}, terminated={te[0]} truncated={tr[0]}"
     )
@@ -311,12 +316,7 @@ def time_limit() -> None:
 
     v = EnvPoolVectorEnv(ENV, 1, terminate_when_unhealthy=False)
     v.reset(seed=0)
-    n = 0
-    while True:
-        _, _, te, tr, _ = v.step(np.zeros((1, 3)))
-        n += 1
-        if te[0] or tr[0]:
-            break
+    n, te, tr = _steps_to_end(v)
     print(
         f"proxrl adapter, terminate_when_unhealthy=False: episode ends at step {n}, "
         f"terminated={te[0]} truncated={tr[0]}"
