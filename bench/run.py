@@ -4,7 +4,7 @@
     .venv/bin/python bench/run.py --rounds 3     # ~10-15 min on the 2-core machine
 
 For R rounds it runs every contender once, each in a fresh subprocess, interleaved in a fixed
-order (sim, SB3, proxrl PPO 8x256, proxrl PPO 1x2048, PC-PPO fast, PC-PPO exact), recording the
+order (sim, SB3 1x2048, SB3 8x256, proxrl PPO 8x256, proxrl PPO 1x2048, PC-PPO fast, PC-PPO exact), recording the
 load average before each run. Ratios (x SB3, x sim) are taken within a round and then the median
 over rounds, so a noisy neighbour slows both sides of a ratio alike. Writes
 ``results/bench/throughput.csv`` (every raw measurement, rewritten after each run) and
@@ -47,6 +47,7 @@ ROOT = BENCH.parent
 PROXRL_PY = ROOT / ".venv" / "bin" / "python"
 SB3_PY = BENCH / ".venv-sb3" / "bin" / "python"
 SB3_NAME = "SB3 PPO 1x2048"
+SB3_8 = "SB3 PPO 8x256"  # SB3 with the same 8 envs x 256 steps as proxrl's default
 SIM_NAME = "sim 8 envs"
 SIM_ENVPOOL = "sim 8 envs envpool"
 
@@ -106,6 +107,10 @@ def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[
     return [
         (SIM_NAME, [str(PROXRL_PY), str(BENCH / "sim.py"), "--num-envs", "8", "--steps", str(sim_steps)]),
         (SB3_NAME, [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps), "--num-envs", "1"]),
+        (
+            SB3_8,
+            [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps)] + ["--num-envs", "8", "--num-steps", "256"],
+        ),
         ("proxrl PPO 8x256", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"]),
         ("proxrl PPO 1x2048", px + ["--algo", "ppo", "--num-envs", "1", "--num-steps", "2048"]),
         ("proxrl PC-PPO fast 8x256", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"]),
@@ -318,7 +323,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "steps, so it includes frequent resets. This is the ceiling for proxrl's 8-env rollout. "
         "*sim 8 envs envpool*: the same with `env_backend='envpool'` (EnvPool's C++ Hopper-v5 behind proxrl's "
         "same-step-autoreset adapter, docs/envpool.md); the *envpool* trainers' *× sim* is against it.",
-        "- **SB3 PPO**: stable-baselines3 `PPO('MlpPolicy')`, 1 env (DummyVecEnv + Monitor), n_steps=2048, "
+        "- **SB3 PPO**: stable-baselines3 `PPO('MlpPolicy')`, 1 env x n_steps=2048 (its default n_envs=1) "
+        "or 8 envs x n_steps=256 (proxrl's default layout: one batched policy "
+        "call per 8 env steps), DummyVecEnv + Monitor, "
         "batch_size=64, n_epochs=10, device cpu, `torch.set_num_threads(1)` (see "
         "shared/research/peers-throughput.md: the default 2 OpenMP threads collapse on this shared machine), "
         "no VecNormalize, constant learning rate. Clock from `learn()` start.",
@@ -336,14 +343,14 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "Steps/s are env steps per second of training, median (min–max) over rounds. Ratios are per round "
         "(contender / SB3 and contender / sim in the same round), then median (min–max).",
         "",
-        "| contender | steps/s (steady) | steps/s incl. compile | × SB3 PPO | × sim | steps per CPU-s | "
-        "cores used | peak RSS MiB | first iter s | compile s | setup s | update share |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| contender | steps/s (steady) | steps/s incl. compile | × SB3 1x2048 | × SB3 8x256 | × sim | "
+        "steps per CPU-s | cores used | peak RSS MiB | first iter s | compile s | setup s | update share |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for n in names:
         rs = by[n]
         if not rs:
-            lines.append(f"| {n} | failed | | | | | | | | | | |")
+            lines.append(f"| {n} | failed | | | | | | | | | | | |")
             continue
         share = []
         for r in rs:
@@ -358,6 +365,7 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
                     mmm([r["sps"] for r in rs]),
                     mmm([r.get("sps_incl_compile") or r["sps"] for r in rs]) if not n.startswith("sim ") else "–",
                     mmm(same_round_ratio(n, SB3_NAME), 2, "×") if by.get(SB3_NAME) else "n/a",
+                    mmm(same_round_ratio(n, SB3_8), 2, "×") if by.get(SB3_8) else "n/a",
                     mmm(same_round_ratio(n, sim_for(n)), 2, "×") if by.get(sim_for(n)) else "n/a",
                     mmm([r.get("sps_cpu") for r in rs]),
                     mmm([r.get("cores_used") for r in rs], 2),
@@ -389,14 +397,15 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "load this high they are the steadier comparison of how much work each contender does per step; the "
         "wall-clock ratios above also carry how many cores each process happened to get.",
         "",
-        "| contender | × SB3 PPO (CPU) | × sim (CPU) |",
-        "|---|---|---|",
+        "| contender | × SB3 1x2048 (CPU) | × SB3 8x256 (CPU) | × sim (CPU) |",
+        "|---|---|---|---|",
     ]
     for n in names:
         if by[n]:
             to_sb3 = mmm(same_round_ratio(n, SB3_NAME, "sps_cpu"), 2, "×") if by.get(SB3_NAME) else "n/a"
+            to_sb3_8 = mmm(same_round_ratio(n, SB3_8, "sps_cpu"), 2, "×") if by.get(SB3_8) else "n/a"
             to_sim = mmm(same_round_ratio(n, sim_for(n), "sps_cpu"), 2, "×") if by.get(sim_for(n)) else "n/a"
-            lines.append(f"| {n} | {to_sb3} | {to_sim} |")
+            lines.append(f"| {n} | {to_sb3} | {to_sb3_8} | {to_sim} |")
     odd = []
     for n in names:
         if n.startswith("sim ") or not by.get(sim_for(n)):
@@ -482,7 +491,7 @@ def campaign(
         for order, (name, cmd) in enumerate(plan):
             l1, l5, l15 = os.getloadavg()
             started = dt.datetime.now().strftime("%H:%M:%S")
-            is_proxrl = name != SB3_NAME
+            is_proxrl = not name.startswith("SB3 ")
             src = source_hash(pkg) if is_proxrl else ""
             rec, rc, err, elapsed = run_one(cmd, timeout, env if is_proxrl else None)
             if rec is not None and snap_dir is not None and is_proxrl:
