@@ -14,7 +14,8 @@ trials only and says how many each cell has. Writes, under ``--out``:
 * ``REPORT.md``: the cells, and per method the robustness measures: mean and IQM over all runs,
   the spread across cells (max - min of the cell IQMs), the worst cell, the across-seed std
   averaged over cells, the number of collapsed runs; PC-PPO - PPO per cell (paired by seed) with
-  a 95% bootstrap CI.
+  a 95% bootstrap CI; read across the cells: the paired difference pooled over all cells, a sign
+  test over the cells, and the per-cell CIs at the Bonferroni level.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from proxrl.analysis import (
     final_return,
     iqm,
     read_metrics,
+    sign_test,
 )
 from proxrl.config import from_dict
 from proxrl.experiments.sweep import run_sweep, trial_finished
@@ -150,15 +152,11 @@ def report(args: argparse.Namespace, rows: list[dict], lrs: list[float], lss: li
         for ls in lss:
             a, b = by["ppo"][(lr, ls)], by["pc-ppo"][(lr, ls)]
             diff = "n/a"
-            pa = {r["seed"]: r["final_return"] for r in rows if r["method"] == "ppo" and _at(r, lr, ls)}
-            pb = {r["seed"]: r["final_return"] for r in rows if r["method"] == "pc-ppo" and _at(r, lr, ls)}
-            common = sorted(set(pa) & set(pb))
-            if len(common) >= 2:
-                d = np.array([pb[s] - pa[s] for s in common])
+            d = paired_diffs(rows, (lr, ls))
+            if len(d) >= 2:
                 lo, hi = bootstrap_ci(d)
-                diff = f"{d.mean():+.0f} [{lo:.0f}, {hi:.0f}] ({len(common)} pairs)"
+                diff = f"{d.mean():+.0f} [{lo:.0f}, {hi:.0f}] ({len(d)} pairs)"
             lines.append(f"| {lr:g} | {ls:g} | {_cell(a)} | {_cell(b)} | {diff} |")
-    by = {m: cells(rows, m, lrs, lss) for m in METHODS}
     both = [c for c in by["ppo"] if all(len(by[m][c]) >= n_seeds for m in METHODS)]
     lines += [
         "",
@@ -189,6 +187,7 @@ def report(args: argparse.Namespace, rows: list[dict], lrs: list[float], lss: li
             f"PC-PPO − PPO over these runs: {summary['pc-ppo'].mean() - summary['ppo'].mean():+.0f} "
             f"(95% CI [{lo:.0f}, {hi:.0f}], unpaired).",
         ]
+    lines += comparison_across_cells(rows, both)
     missing = [(lr, ls) for lr in lrs for ls in lss if any(len(by[m][(lr, ls)]) < n_seeds for m in METHODS)]
     if missing:
         lines += [
@@ -199,6 +198,51 @@ def report(args: argparse.Namespace, rows: list[dict], lrs: list[float], lss: li
         ]
     lines += ["", "Per-run numbers: `runs.csv`."]
     return "\n".join(lines) + "\n"
+
+
+def paired_diffs(rows: list[dict], cell: tuple[float, float]) -> np.ndarray:
+    """PC-PPO − PPO final return in ``cell``, one value per seed both methods finished."""
+    per = {m: {r["seed"]: r["final_return"] for r in rows if r["method"] == m and _cell_of(r) == cell} for m in METHODS}
+    return np.array([per["pc-ppo"][s] - per["ppo"][s] for s in sorted(set(per["ppo"]) & set(per["pc-ppo"]))])
+
+
+def comparison_across_cells(rows: list[dict], both: list[tuple[float, float]]) -> list[str]:
+    """Report lines that read the cells together, so that one cell's CI is not read alone: the
+    pooled paired difference, the sign test over cells, and the per-cell CIs at the Bonferroni
+    level ``1 − 0.05 / cells``."""
+    if not both:
+        return []
+    diffs = {c: paired_diffs(rows, c) for c in both}
+    pooled = np.concatenate(list(diffs.values()))
+    lo, hi = bootstrap_ci(pooled)
+    pc, pp = _cells_of(rows, "pc-ppo"), _cells_of(rows, "ppo")
+    wins = sum(iqm(pc[c]) > iqm(pp[c]) for c in both)
+    level = 1.0 - 0.05 / len(both)
+    strict = []
+    for c in both:
+        if len(diffs[c]) >= 2:
+            clo, chi = bootstrap_ci(diffs[c], level=level)
+            if clo > 0 or chi < 0:
+                strict.append(f"lr {c[0]:g} / log-std {c[1]:g} ({diffs[c].mean():+.0f} [{clo:.0f}, {chi:.0f}])")
+    return [
+        "",
+        "Read across the cells (so that one cell's CI is not read alone):",
+        "",
+        f"- PC-PPO − PPO paired by seed within each cell, pooled over the {len(pooled)} pairs: "
+        f"{pooled.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}], bootstrap over the pairs).",
+        f"- PC-PPO's cell IQM is above PPO's in {wins} of {len(both)} cells "
+        f"(two-sided sign test p = {sign_test(wins, len(both)):.2f}).",
+        f"- Per-cell paired CIs at the Bonferroni level {100 * level:.1f}% (0.05 shared by {len(both)} cells) "
+        "that exclude 0: " + ("; ".join(strict) if strict else "none") + ".",
+    ]
+
+
+def _cells_of(rows: list[dict], method: str) -> dict[tuple[float, float], np.ndarray]:
+    out: dict[tuple[float, float], list[float]] = {}
+    for r in rows:
+        if r["method"] == method:
+            out.setdefault(_cell_of(r), []).append(r["final_return"])
+    return {c: np.array(v) for c, v in out.items()}
 
 
 def _cell_of(r: dict) -> tuple[float, float]:

@@ -92,3 +92,17 @@ def bootstrap_diff_ci(
     q = (1.0 - level) / 2.0
     d = da - db
     return float(np.quantile(d, q)), float(np.quantile(d, 1.0 - q))
+
+
+def sign_test(wins: int, n: int) -> float:
+    """Two-sided exact sign test: the probability, if each of ``n`` comparisons were a fair coin,
+    of a count of wins at least as far from ``n / 2`` as ``wins``:
+    ``p = min(1, 2 · min(P(X ≤ wins), P(X ≥ wins)))`` with ``X ~ Binomial(n, 1/2)``."""
+    if not 0 <= wins <= n:
+        raise ValueError(f"wins={wins} must be between 0 and n={n}")
+    if n == 0:
+        return 1.0
+    from math import comb
+
+    pmf = [comb(n, i) / 2.0**n for i in range(n + 1)]
+    return min(1.0, 2.0 * min(sum(pmf[: wins + 1]), sum(pmf[wins:])))

@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, collapsed, iqm
+from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, collapsed, iqm, sign_test
 from proxrl.experiments.reproduce import HOPPER_METHODS
 
 SCRIPT = textwrap.dedent(
@@ -93,6 +93,22 @@ def test_bootstrap_ci_against_hand_computation():
     assert abs(lo - (x.mean() - half)) < 0.05 and abs(hi - (x.mean() + half)) < 0.05
     lo, hi = bootstrap_diff_ci(np.array([5.0, 5.0]), np.array([2.0, 2.0]))
     assert (lo, hi) == (3.0, 3.0)
+
+
+def test_sign_test_against_hand_computation():
+    # 9 of 9 cells won: p = 2 * (1/2)^9; 0 of 9 is as extreme
+    assert sign_test(9, 9) == pytest.approx(2 / 512)
+    assert sign_test(0, 9) == pytest.approx(2 / 512)
+    # 7 of 9: P(X >= 7) = (36 + 9 + 1) / 512, doubled
+    assert sign_test(7, 9) == pytest.approx(2 * 46 / 512)
+    # a balanced count is capped at 1
+    assert sign_test(2, 4) == 1.0
+    # against scipy-free sampling of the same null
+    rng = np.random.default_rng(0)
+    x = rng.binomial(8, 0.5, 200_000)
+    assert sign_test(1, 8) == pytest.approx(np.mean((x <= 1) | (x >= 7)), abs=3e-3)
+    with pytest.raises(ValueError, match="wins=5"):
+        sign_test(5, 4)
 
 
 def test_iqm_and_collapse_by_hand():
