@@ -3,8 +3,10 @@
     .venv/bin/python bench/proxrl_run.py --algo ppo --num-envs 8 --num-steps 256 --steps 40960
     .venv/bin/python bench/proxrl_run.py --algo pc-ppo --update exact
 
-Progress bar off, no run_dir (nothing written, no TensorBoard, no checkpoints), proxrl's defaults
-otherwise (32 minibatches, so 64 samples each at a batch of 2048; 10 epochs; obs and reward
+Progress bar off, no run_dir (nothing written, no TensorBoard, no checkpoints) unless ``--run-dir``
+(a temporary run directory as a user's run writes it: metrics.csv and TensorBoard every iteration,
+a checkpoint every ``--checkpoint-every`` iterations and at the end; removed afterwards), proxrl's
+defaults otherwise (32 minibatches, so 64 samples each at a batch of 2048; 10 epochs; obs and reward
 normalisation on). Per-iteration timestamps come from ``train``'s ``callback(iteration, row)``
 (``row['charts/time']``, seconds since the training loop started). The first iteration includes
 the XLA compilation of the policy and of the update, so steps/s is reported both without it
@@ -19,8 +21,10 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import statistics
 import sys
+import tempfile
 import time
 
 T_PROCESS = time.perf_counter()
@@ -40,6 +44,10 @@ def main() -> None:
     p.add_argument("--num-seeds", type=int, default=1, help="seeds trained together in this process")
     p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "envpool"))
     p.add_argument("--no-phases", action="store_true", help="do not time the update separately")
+    p.add_argument(
+        "--run-dir", action="store_true", help="write a real (temporary) run dir: CSV, TensorBoard, checkpoints"
+    )
+    p.add_argument("--checkpoint-every", type=int, default=50, help="iterations between checkpoints with --run-dir")
     args = p.parse_args()
 
     load_before = loadavg()
@@ -56,7 +64,7 @@ def main() -> None:
     from proxrl.config import ConstraintConfig, PPOConfig, TrainConfig
 
     update_times: list[float] = []
-    inner = {"env": 0.0, "policy": 0.0}  # cumulative seconds in env.step / the policy call
+    inner = {"env": 0.0, "policy": 0.0, "logging": 0.0}  # cumulative s in env.step / policy call / writes
     marks: list[dict[str, float]] = []  # ``inner`` at the end of each iteration
     if not args.no_phases:
         make_update = ptrain.make_update
@@ -102,6 +110,20 @@ def main() -> None:
 
         ptrain.make_vec_env, prollout.act = timed_make_vec_env, timed_act
 
+        # with --run-dir: the metrics row (CSV + TensorBoard) and the checkpoint writes
+        log, save = ptrain.RunLogger.log, ptrain.save_checkpoint
+
+        def timed(f):
+            def wrapper(*a, **k):
+                t = time.perf_counter()
+                out = f(*a, **k)
+                inner["logging"] += time.perf_counter() - t
+                return out
+
+            return wrapper
+
+        ptrain.RunLogger.log, ptrain.save_checkpoint = timed(log), timed(save)
+
     cfg = TrainConfig(
         env=args.env,
         algo=args.algo,
@@ -110,9 +132,10 @@ def main() -> None:
         env_backend=args.env_backend,
         total_steps=args.steps,
         num_envs=args.num_envs,
-        run_dir=None,
+        run_dir=tempfile.mkdtemp(prefix="proxrl-bench-run-") if args.run_dir else None,
         progress=False,
-        tensorboard=False,
+        tensorboard=args.run_dir,
+        checkpoint_every=args.checkpoint_every,
         ppo=PPOConfig(num_steps=args.num_steps),
         proximity=ConstraintConfig(update=args.update),
     )
@@ -132,6 +155,8 @@ def main() -> None:
     t0 = time.perf_counter()
     ptrain.train(cfg, callback=callback)
     t1 = time.perf_counter()
+    if cfg.run_dir is not None:
+        shutil.rmtree(cfg.run_dir, ignore_errors=True)
 
     batch = cfg.batch_size * cfg.num_seeds  # env steps per iteration, all seeds
     n_iter = len(times)
@@ -145,6 +170,7 @@ def main() -> None:
             f"proxrl {'PPO' if args.algo == 'ppo' else 'PC-PPO ' + args.update} {args.num_envs}x{args.num_steps}"
             + (f" x {args.num_seeds} seeds" if args.num_seeds > 1 else "")
             + (f" {args.env_backend}" if args.env_backend != "gymnasium" else "")
+            + (f" run dir (ckpt every {args.checkpoint_every})" if args.run_dir else "")
         ),
         "kind": "proxrl",
         "env": args.env,
@@ -194,6 +220,7 @@ def main() -> None:
             rec |= {
                 "env_s": marks[-1]["env"] - marks[0]["env"],
                 "policy_s": marks[-1]["policy"] - marks[0]["policy"],
+                "logging_s": marks[-1]["logging"] - marks[0]["logging"],
             }
     emit(rec)
 

@@ -84,6 +84,7 @@ CSV_FIELDS = [
     "first_update_s",
     "env_s",
     "policy_s",
+    "logging_s",
     "first_rollout_s",
     "import_s",
     "process_s",
@@ -112,6 +113,7 @@ def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[
             [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps)] + ["--num-envs", "8", "--num-steps", "256"],
         ),
         ("proxrl PPO 8x256", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"]),
+        ("proxrl PPO 8x256 run dir", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256", "--run-dir"]),
         ("proxrl PPO 1x2048", px + ["--algo", "ppo", "--num-envs", "1", "--num-steps", "2048"]),
         ("proxrl PC-PPO fast 8x256", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"]),
         ("proxrl PC-PPO exact 8x256", px + ["--algo", "pc-ppo", "--update", "exact", "--num-envs", "8"]),
@@ -427,9 +429,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "",
         "### Per-iteration phases (steady state, median over rounds)",
         "",
-        "| contender | rollout s / 2048 steps | of it: env.step | policy call | other host work | "
+        "| contender | rollout s / 2048 steps | of it: env.step | policy call | other host work | logging | "
         "update s / 2048 steps | rollout steps/s |",
-        "|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for n in names:
         rs = [r for r in by[n] if isinstance(r.get("rollout_s"), float) and isinstance(r.get("update_s"), float)]
@@ -441,15 +443,19 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         timed = [(r, p) for r, p in zip(rs, per, strict=True) if isinstance(r.get("env_s"), float)]
         env = [r["env_s"] * p for r, p in timed]
         pol = [r["policy_s"] * p for r, p in timed]
-        other = [(r["rollout_s"] - r["env_s"] - r["policy_s"]) * p for r, p in timed]
-        parts = [mmm(x, 3) if x else "–" for x in (env, pol, other)]
+        logs = [(r.get("logging_s") or 0.0) * p for r, p in timed]
+        other = [(r["rollout_s"] - r["env_s"] - r["policy_s"] - (r.get("logging_s") or 0.0)) * p for r, p in timed]
+        parts = [mmm(x, 3) if x else "–" for x in (env, pol, other)] + [mmm(logs, 4) if any(logs) else "–"]
         lines.append(f"| {n} | {mmm(ro, 3)} | {' | '.join(parts)} | {mmm(up, 3)} | {mmm([2048.0 / x for x in ro])} |")
     lines += [
         "",
         "SB3's phases cover all its iterations (it has no compile step); proxrl's leave out iteration 1. "
         "Inside proxrl's rollout, *env.step* and *policy call* are timed around each call (the policy "
-        "call includes the transfer of the action back to NumPy); *other host work* is the rest: running "
-        "normalisation, buffer writes, finite checks, episode bookkeeping.",
+        "call includes the transfer of the action back to NumPy); *logging* is the run directory's writes "
+        "(the metrics row to CSV and TensorBoard, checkpoints: only the *run dir* contender has one; it "
+        "writes the default checkpoint every 50 iterations plus the final one, which falls in its 20 "
+        "iterations, so its checkpoint cost per iteration is overstated ~2.5x); *other host work* is the "
+        "rest: running normalisation, buffer writes, finite checks, episode bookkeeping.",
         "",
         "## Load average (1 min) before each run",
         "",
