@@ -42,7 +42,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=40960, help="total env steps")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-seeds", type=int, default=1, help="seeds trained together in this process")
-    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "envpool"))
+    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "gymnasium-sync", "envpool"))
     p.add_argument("--no-phases", action="store_true", help="do not time the update separately")
     p.add_argument(
         "--run-dir", action="store_true", help="write a real (temporary) run dir: CSV, TensorBoard, checkpoints"

@@ -50,11 +50,14 @@ SB3_NAME = "SB3 PPO 1x2048"
 SB3_8 = "SB3 PPO 8x256"  # SB3 with the same 8 envs x 256 steps as proxrl's default
 SIM_NAME = "sim 8 envs"
 SIM_ENVPOOL = "sim 8 envs envpool"
+SIM_SYNC = "sim 8 envs gymnasium-sync"
 
 
 def sim_for(name: str) -> str:
     """The bare simulator a contender is compared with: the same env backend."""
-    return SIM_ENVPOOL if name.endswith("envpool") else SIM_NAME
+    if name.endswith("envpool"):
+        return SIM_ENVPOOL
+    return SIM_SYNC if name.endswith("gymnasium-sync") else SIM_NAME
 
 
 CSV_FIELDS = [
@@ -105,14 +108,17 @@ def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[
         ("proxrl PPO 8x256 envpool", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + ep),
         ("proxrl PC-PPO fast 8x256 envpool", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"] + ep),
     ]
+    sync = ["--env-backend", "gymnasium-sync"]
     return [
         (SIM_NAME, [str(PROXRL_PY), str(BENCH / "sim.py"), "--num-envs", "8", "--steps", str(sim_steps)]),
+        (SIM_SYNC, sim + sync),
         (SB3_NAME, [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps), "--num-envs", "1"]),
         (
             SB3_8,
             [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps)] + ["--num-envs", "8", "--num-steps", "256"],
         ),
         ("proxrl PPO 8x256", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"]),
+        ("proxrl PPO 8x256 gymnasium-sync", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + sync),
         ("proxrl PPO 8x256 run dir", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256", "--run-dir"]),
         ("proxrl PPO 1x2048", px + ["--algo", "ppo", "--num-envs", "1", "--num-steps", "2048"]),
         ("proxrl PC-PPO fast 8x256", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"]),
@@ -320,9 +326,12 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "",
         "## Settings",
         "",
-        "- **sim**: `proxrl.envs.make_vec_env('Hopper-v5', 8)` (gymnasium SyncVectorEnv, SAME_STEP autoreset) "
+        "- **sim**: `proxrl.envs.make_vec_env('Hopper-v5', 8)` (Gymnasium's envs stepped together by "
+        "`proxrl.fast_mujoco`, bit-identical to SyncVectorEnv; SAME_STEP autoreset) "
         "stepped with pre-sampled uniform random actions; no policy. Random actions end an episode every ~23 "
         "steps, so it includes frequent resets. This is the ceiling for proxrl's 8-env rollout. "
+        "*sim 8 envs gymnasium-sync*: the same with Gymnasium's own SyncVectorEnv (`env_backend='gymnasium-sync'`), "
+        "the ceiling of the *gymnasium-sync* trainer. "
         "*sim 8 envs envpool*: the same with `env_backend='envpool'` (EnvPool's C++ Hopper-v5 behind proxrl's "
         "same-step-autoreset adapter, docs/envpool.md); the *envpool* trainers' *× sim* is against it.",
         "- **SB3 PPO**: stable-baselines3 `PPO('MlpPolicy')`, 1 env x n_steps=2048 (its default n_envs=1) "

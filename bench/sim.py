@@ -24,7 +24,7 @@ def main() -> None:
     p.add_argument("--num-envs", type=int, default=8)
     p.add_argument("--steps", type=int, default=40960, help="total env steps (all envs together)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "envpool"))
+    p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "gymnasium-sync", "envpool"))
     args = p.parse_args()
 
     import numpy as np
@@ -49,7 +49,8 @@ def main() -> None:
     steps = n_calls * args.num_envs
     emit(
         {
-            "contender": f"sim {args.num_envs} envs" + ("" if args.env_backend == "gymnasium" else " envpool"),
+            "contender": f"sim {args.num_envs} envs"
+            + ("" if args.env_backend == "gymnasium" else f" {args.env_backend}"),
             "kind": "sim",
             "env": args.env,
             "num_envs": args.num_envs,

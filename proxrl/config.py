@@ -163,9 +163,11 @@ class TrainConfig:
     """Total environment steps."""
     num_envs: int = 8
     """Number of vectorised environments."""
-    env_backend: Literal["gymnasium", "envpool"] = "gymnasium"
-    """gymnasium: SyncVectorEnv of gymnasium.make(env) (the reference); envpool: EnvPool's C++ vector env
-    (``pip install proxrl[envpool]``; faster, its own MuJoCo build, see docs/envpool.md)."""
+    env_backend: Literal["gymnasium", "gymnasium-sync", "envpool"] = "gymnasium"
+    """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5 and HalfCheetah-v5
+    stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, ~1.5x faster), else in
+    Gymnasium's SyncVectorEnv; gymnasium-sync: always SyncVectorEnv (the reference); envpool: EnvPool's
+    C++ vector env (``pip install proxrl[envpool]``; its own MuJoCo build, see docs/envpool.md)."""
     run_dir: str | None = None
     """Run directory (config, metrics, TensorBoard, checkpoints); None writes nothing to disk."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -295,7 +297,7 @@ def validate(cfg: TrainConfig) -> None:
     if not isinstance(cfg.env, str) or not cfg.env:
         raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
     _choice("algo", cfg.algo, ("ppo", "pc-ppo", "a2c", "pc-a2c"))
-    _choice("env_backend", cfg.env_backend, ("gymnasium", "envpool"))
+    _choice("env_backend", cfg.env_backend, ("gymnasium", "gymnasium-sync", "envpool"))
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
         raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
     _positive("num_envs", cfg.num_envs, integer=True)

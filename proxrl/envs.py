@@ -1,7 +1,8 @@
 """Vectorised Gymnasium environments, checks, and running normalisation statistics.
 
 ``make_vec_env(..., backend="envpool")`` gives EnvPool's envs behind the same API
-(:mod:`proxrl.envpool_backend`).
+(:mod:`proxrl.envpool_backend`); with the default backend the MuJoCo tasks of
+:mod:`proxrl.fast_mujoco` are stepped by proxrl, bit-identically to Gymnasium's SyncVectorEnv.
 
 Environments autoreset in SAME_STEP mode: when an episode ends, ``step`` returns the first
 observation of the next episode and the true final observation in ``info['final_obs']``, so a
@@ -20,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from proxrl.config import ConfigError, closest
+from proxrl.fast_mujoco import make_fast_vec_env
 
 __all__ = ["make_vec_env", "check_spaces", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
 
@@ -63,22 +65,26 @@ def check_env_id(env_id: str) -> None:
 
 
 def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium") -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: a Gymnasium
-    SyncVectorEnv, or with ``backend="envpool"`` an :class:`proxrl.envpool_backend.EnvPoolVectorEnv`."""
+    """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: Gymnasium's envs in a
+    :class:`proxrl.fast_mujoco.MujocoVectorEnv` (``backend="gymnasium"`` and a task it supports:
+    bit-identical outputs, faster) or a Gymnasium SyncVectorEnv (any other id, or
+    ``backend="gymnasium-sync"``); with ``backend="envpool"`` an
+    :class:`proxrl.envpool_backend.EnvPoolVectorEnv`."""
     if backend == "envpool":
         from proxrl.envpool_backend import EnvPoolVectorEnv
 
         envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
-    elif backend == "gymnasium":
+    elif backend in ("gymnasium", "gymnasium-sync"):
         check_env_id(env_id)
-        envs = gym.make_vec(
+        fast = make_fast_vec_env(env_id, num_envs) if backend == "gymnasium" else None
+        envs = fast or gym.make_vec(
             env_id,
             num_envs=num_envs,
             vectorization_mode="sync",
             vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
         )
     else:
-        raise ConfigError("env_backend", backend, "must be 'gymnasium' or 'envpool'")
+        raise ConfigError("env_backend", backend, "must be 'gymnasium', 'gymnasium-sync' or 'envpool'")
     try:
         check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
         probe_env(env_id, envs)
