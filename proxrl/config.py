@@ -164,8 +164,8 @@ class TrainConfig:
     num_envs: int = 8
     """Number of vectorised environments."""
     env_backend: Literal["gymnasium", "gymnasium-sync", "envpool"] = "gymnasium"
-    """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5 and HalfCheetah-v5
-    stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, ~1.5x faster), else in
+    """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5, HalfCheetah-v5 and
+    Ant-v5 stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), else in
     Gymnasium's SyncVectorEnv; gymnasium-sync: always SyncVectorEnv (the reference); envpool: EnvPool's
     C++ vector env (``pip install proxrl[envpool]``; its own MuJoCo build, see docs/envpool.md)."""
     run_dir: str | None = None

@@ -16,10 +16,10 @@ model, data, RNG and ``TimeLimit``. Only the step of the whole vector is proxrl'
 The outputs are therefore bit-identical to ``gym.make_vec(..., vectorization_mode="sync")`` with
 SAME_STEP autoreset (tests/test_fast_mujoco.py; each construction also checks it on a twin env
 for :data:`CHECK_STEPS` steps and falls back to Gymnasium's ``SyncVectorEnv`` with a warning if not),
-at about 1.5x the steps per second on Hopper-v5 (docs/performance.md). ``info`` carries only
+at 1.2-1.5x the steps per second (results/bench/fast_step.md). ``info`` carries only
 ``final_obs`` / ``_final_obs``, not Gymnasium's per-step reward terms.
 
-Supported: Hopper-v5, Walker2d-v5, HalfCheetah-v5 (:data:`TASKS`); ``make_vec_env`` uses this for
+Supported: Hopper-v5, Walker2d-v5, HalfCheetah-v5, Ant-v5 (:data:`TASKS`); ``make_vec_env`` uses this for
 them with ``env_backend="gymnasium"`` and uses Gymnasium's ``SyncVectorEnv`` for every other id or
 with ``env_backend="gymnasium-sync"``.
 """
@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -90,11 +91,45 @@ def half_cheetah(u: Any, qpos: np.ndarray, qvel: np.ndarray, x_velocity: np.ndar
     return planar_obs(u, qpos, qvel, None), reward, np.zeros(len(qpos), bool)
 
 
-# env id -> (Gymnasium class name it must be, outputs(u, qpos, qvel, x_velocity, actions))
-TASKS: dict[str, tuple[str, Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]]] = {
-    "Hopper-v5": ("HopperEnv", hopper_like(hopper_healthy)),
-    "Walker2d-v5": ("Walker2dEnv", hopper_like(walker_healthy)),
-    "HalfCheetah-v5": ("HalfCheetahEnv", half_cheetah),
+def ant(u: Any, qpos: np.ndarray, qvel: np.ndarray, x_velocity: np.ndarray, actions: np.ndarray, cfrc: np.ndarray):
+    """Ant-v5: reward ``(v_x · w_f + healthy · r_h) − (w_ctrl · Σ a² + w_contact · Σ clip(cfrc_ext)²)``,
+    healthy = state finite and ``z_min ≤ qpos[2] ≤ z_max``; the observation holds the clipped external
+    contact forces of every body but the world (if ``include_cfrc_ext_in_observation``)."""
+    forces = np.clip(cfrc, *u._contact_force_range)
+    contact_cost = u._contact_cost_weight * np.sum(np.square(forces), axis=(1, 2))
+    state = np.concatenate((qpos, qvel), axis=1)
+    lo, hi = u._healthy_z_range
+    healthy = np.all(np.isfinite(state), axis=1) & (lo <= state[:, 2]) & (state[:, 2] <= hi)
+    reward = (x_velocity * u._forward_reward_weight + healthy * u._healthy_reward) - (
+        ctrl_cost(u, actions) + contact_cost
+    )
+    terminated = ~healthy if u._terminate_when_unhealthy else np.zeros(len(qpos), bool)
+    parts = [qpos[:, 2:] if u._exclude_current_positions_from_observation else qpos, qvel]
+    if u._include_cfrc_ext_in_observation:
+        parts.append(forces[:, 1:].reshape(len(qpos), -1))
+    return np.concatenate(parts, axis=1), reward, terminated
+
+
+@dataclass(frozen=True)
+class Task:
+    """How to step one Gymnasium MuJoCo task as a vector.
+
+    ``env_class``: the class ``gym.make(id).unwrapped`` must be; ``outputs(u, qpos, qvel, x_velocity,
+    actions[, cfrc_ext])`` -> (observation, reward, terminated) for all envs; ``x_body``: the velocity is
+    that of ``data.body(u.<x_body>).xpos[0]`` instead of ``qpos[0]``; ``cfrc``: pass ``data.cfrc_ext``.
+    """
+
+    env_class: str
+    outputs: Callable[..., tuple[np.ndarray, np.ndarray, np.ndarray]]
+    x_body: str | None = None
+    cfrc: bool = False
+
+
+TASKS: dict[str, Task] = {
+    "Hopper-v5": Task("HopperEnv", hopper_like(hopper_healthy)),
+    "Walker2d-v5": Task("Walker2dEnv", hopper_like(walker_healthy)),
+    "HalfCheetah-v5": Task("HalfCheetahEnv", half_cheetah),
+    "Ant-v5": Task("AntEnv", ant, x_body="_main_body", cfrc=True),
 }
 
 
@@ -114,11 +149,11 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
     def __init__(self, env_id: str, num_envs: int, **kwargs: Any) -> None:
         if env_id not in TASKS:
             raise ValueError(f"{env_id} has no fast vector step; supported: {sorted(TASKS)}")
-        cls, self._outputs = TASKS[env_id]
+        self.task = TASKS[env_id]
         self.envs = [gym.make(env_id, **kwargs) for _ in range(num_envs)]
         self._units = [e.unwrapped for e in self.envs]
-        if type(self._units[0]).__name__ != cls:
-            raise ValueError(f"{env_id} is a {type(self._units[0]).__name__}, not Gymnasium's {cls}")
+        if type(self._units[0]).__name__ != self.task.env_class:
+            raise ValueError(f"{env_id} is a {type(self._units[0]).__name__}, not Gymnasium's {self.task.env_class}")
         self._limits = [_time_limit(e) for e in self.envs]
         if any(tl is None for tl in self._limits):
             raise ValueError(f"{env_id} has no TimeLimit wrapper")
@@ -133,6 +168,10 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
         self._qpos = np.empty((num_envs, u.model.nq))
         self._qvel = np.empty((num_envs, u.model.nv))
         self._x_before = np.empty(num_envs)
+        self._x_after = np.empty(num_envs)
+        self._cfrc = np.empty((num_envs, u.model.nbody, 6)) if self.task.cfrc else None
+        # the body whose x position gives the velocity (None: qpos[0])
+        self._body = None if self.task.x_body is None else u.data.body(getattr(u, self.task.x_body)).id
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Each env's own ``reset(seed=...)``; ``seed`` an int (env i gets seed + i) or one per env."""
@@ -144,15 +183,26 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
         return np.stack(obs), {}
 
     def _physics(self, actions: np.ndarray) -> None:
-        qpos, qvel, x_before = self._qpos, self._qvel, self._x_before
+        """Per env, ``MujocoEnv.do_simulation``'s MuJoCo calls; collect positions, velocities (and forces)."""
+        qpos, qvel, x_before, x_after, cfrc, body = (
+            self._qpos,
+            self._qvel,
+            self._x_before,
+            self._x_after,
+            self._cfrc,
+            self._body,
+        )
         for i, u in enumerate(self._units):
             m, d = u.model, u.data
-            x_before[i] = d.qpos[0]
+            x_before[i] = d.qpos[0] if body is None else d.xpos[body, 0]
             d.ctrl[:] = actions[i]
             mujoco.mj_step(m, d, nstep=u.frame_skip)
             mujoco.mj_rnePostConstraint(m, d)
             qpos[i] = d.qpos
             qvel[i] = d.qvel
+            x_after[i] = d.qpos[0] if body is None else d.xpos[body, 0]
+            if cfrc is not None:
+                cfrc[i] = d.cfrc_ext
 
     def step(self, actions: np.ndarray):
         actions = np.asarray(actions)
@@ -160,8 +210,9 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"actions of shape {actions.shape}; expected {self.action_space.shape}")
         self._physics(actions)
         u = self._units[0]
-        x_velocity = (self._qpos[:, 0] - self._x_before) / u.dt
-        obs, reward, terminated = self._outputs(u, self._qpos, self._qvel, x_velocity, actions)
+        x_velocity = (self._x_after - self._x_before) / u.dt
+        extra = () if self._cfrc is None else (self._cfrc,)
+        obs, reward, terminated = self.task.outputs(u, self._qpos, self._qvel, x_velocity, actions, *extra)
         truncated = np.zeros(self.num_envs, bool)
         for i, tl in enumerate(self._limits):
             tl._elapsed_steps += 1

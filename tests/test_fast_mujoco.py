@@ -54,7 +54,7 @@ def test_bit_identical_to_sync_vector_env_with_terminations_and_truncations(env_
     # a short time limit makes truncations happen; large random actions make the walkers fall
     n_term, n_trunc = _compare(env_id, 400, scale=1.0, max_episode_steps=20)
     assert n_trunc > 0
-    if env_id != "HalfCheetah-v5":  # HalfCheetah never terminates
+    if env_id in ("Hopper-v5", "Walker2d-v5"):  # they fall; HalfCheetah never ends, Ant rarely flips
         assert n_term > 0
 
 
@@ -70,6 +70,13 @@ def test_gymnasium_keyword_arguments_are_honoured():
     assert n_term == 0  # terminate_when_unhealthy=False reached the fast step
     _compare("Walker2d-v5", 200, exclude_current_positions_from_observation=False)
     _compare("HalfCheetah-v5", 200, forward_reward_weight=2.0)
+    _compare("Ant-v5", 200, include_cfrc_ext_in_observation=False, main_body="torso", contact_cost_weight=1e-3)
+
+
+def test_ant_terminates_identically_when_it_leaves_its_height_range():
+    # a narrow healthy range makes Ant's termination (z outside [lo, hi], inclusive) happen often
+    n_term, _ = _compare("Ant-v5", 300, scale=1.0, healthy_z_range=(0.45, 0.75))
+    assert n_term > 0
 
 
 def test_make_vec_env_picks_the_fast_step_only_where_it_applies():
@@ -84,13 +91,13 @@ def test_make_vec_env_picks_the_fast_step_only_where_it_applies():
 
 
 def test_a_mismatch_falls_back_to_gymnasium_with_a_warning(monkeypatch):
-    cls, outputs = fm.TASKS["Hopper-v5"]
+    task = fm.TASKS["Hopper-v5"]
 
     def off_by_a_bit(u, qpos, qvel, xv, a):
-        obs, reward, term = outputs(u, qpos, qvel, xv, a)
+        obs, reward, term = task.outputs(u, qpos, qvel, xv, a)
         return obs, reward + 1e-12, term
 
-    monkeypatch.setitem(fm.TASKS, "Hopper-v5", (cls, off_by_a_bit))
+    monkeypatch.setitem(fm.TASKS, "Hopper-v5", fm.Task(task.env_class, off_by_a_bit))
     with pytest.warns(UserWarning, match="does not match Gymnasium's .*reward at step 0"):
         envs = make_vec_env("Hopper-v5", 2)
     assert isinstance(envs, gym.vector.SyncVectorEnv)
