@@ -77,12 +77,15 @@ def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium") -> gym.
     elif backend in ("gymnasium", "gymnasium-sync"):
         check_env_id(env_id)
         fast = make_fast_vec_env(env_id, num_envs) if backend == "gymnasium" else None
-        envs = fast or gym.make_vec(
-            env_id,
-            num_envs=num_envs,
-            vectorization_mode="sync",
-            vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-        )
+        if fast is not None:
+            envs = fast
+        else:
+            envs = gym.make_vec(
+                env_id,
+                num_envs=num_envs,
+                vectorization_mode="sync",
+                vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+            )
     else:
         raise ConfigError("env_backend", backend, "must be 'gymnasium', 'gymnasium-sync' or 'envpool'")
     try:
