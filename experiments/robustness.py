@@ -187,7 +187,7 @@ def report(args: argparse.Namespace, rows: list[dict], lrs: list[float], lss: li
             f"PC-PPO − PPO over these runs: {summary['pc-ppo'].mean() - summary['ppo'].mean():+.0f} "
             f"(95% CI [{lo:.0f}, {hi:.0f}], unpaired).",
         ]
-    lines += comparison_across_cells(rows, both)
+    lines += comparison_across_cells(rows, by, both)
     missing = [(lr, ls) for lr in lrs for ls in lss if any(len(by[m][(lr, ls)]) < n_seeds for m in METHODS)]
     if missing:
         lines += [
@@ -206,7 +206,7 @@ def paired_diffs(rows: list[dict], cell: tuple[float, float]) -> np.ndarray:
     return np.array([per["pc-ppo"][s] - per["ppo"][s] for s in sorted(set(per["ppo"]) & set(per["pc-ppo"]))])
 
 
-def comparison_across_cells(rows: list[dict], both: list[tuple[float, float]]) -> list[str]:
+def comparison_across_cells(rows: list[dict], by: dict[str, dict[tuple, np.ndarray]], both: list[tuple]) -> list[str]:
     """Report lines that read the cells together, so that one cell's CI is not read alone: the
     pooled paired difference, the sign test over cells, and the per-cell CIs at the Bonferroni
     level ``1 − 0.05 / cells``."""
@@ -215,8 +215,7 @@ def comparison_across_cells(rows: list[dict], both: list[tuple[float, float]]) -
     diffs = {c: paired_diffs(rows, c) for c in both}
     pooled = np.concatenate(list(diffs.values()))
     lo, hi = bootstrap_ci(pooled)
-    pc, pp = _cells_of(rows, "pc-ppo"), _cells_of(rows, "ppo")
-    wins = sum(iqm(pc[c]) > iqm(pp[c]) for c in both)
+    wins = sum(iqm(by["pc-ppo"][c]) > iqm(by["ppo"][c]) for c in both)
     level = 1.0 - 0.05 / len(both)
     strict = []
     for c in both:
@@ -237,20 +236,8 @@ def comparison_across_cells(rows: list[dict], both: list[tuple[float, float]]) -
     ]
 
 
-def _cells_of(rows: list[dict], method: str) -> dict[tuple[float, float], np.ndarray]:
-    out: dict[tuple[float, float], list[float]] = {}
-    for r in rows:
-        if r["method"] == method:
-            out.setdefault(_cell_of(r), []).append(r["final_return"])
-    return {c: np.array(v) for c, v in out.items()}
-
-
 def _cell_of(r: dict) -> tuple[float, float]:
     return (r["learning_rate"], r["log_std_init"])
-
-
-def _at(r: dict, lr: float, ls: float) -> bool:
-    return r["learning_rate"] == lr and r["log_std_init"] == ls
 
 
 def _cell(v: np.ndarray) -> str:
