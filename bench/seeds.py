@@ -40,30 +40,34 @@ from run import BENCH, PROXRL_PY, ROOT, busy_processes, git, machine_info, mmm, 
 FIELDS = ["round", "contender", "processes", "seeds", "steps", "wall_s", "agg_sps", "steady_sps", "x_seq", "load1"]
 
 
-def plan(steps: int, envpool: bool) -> list[tuple[str, int, int, str]]:
-    """(name, processes, seeds per process, env backend)."""
+def plan(steps: int, envpool: bool) -> list[tuple[str, int, int, str, int]]:
+    """(name, processes, seeds per process, env backend, physics threads)."""
     out = [
-        ("sequential (1 process x 1 seed)", 1, 1, "gymnasium"),
-        ("process per core (2 x 1 seed)", 2, 1, "gymnasium"),
-        ("1 process x 4 seeds", 1, 4, "gymnasium"),
-        ("1 process x 8 seeds", 1, 8, "gymnasium"),
-        ("2 processes x 4 seeds", 2, 4, "gymnasium"),
+        ("sequential (1 process x 1 seed)", 1, 1, "gymnasium", 1),
+        ("process per core (2 x 1 seed)", 2, 1, "gymnasium", 1),
+        ("1 process x 4 seeds", 1, 4, "gymnasium", 1),
+        ("1 process x 8 seeds", 1, 8, "gymnasium", 1),
+        ("1 process x 8 seeds 2 threads", 1, 8, "gymnasium", 2),
+        ("2 processes x 4 seeds", 2, 4, "gymnasium", 1),
     ]
     if envpool:
         out += [
-            ("sequential envpool (1 x 1 seed)", 1, 1, "envpool"),
-            ("1 process x 8 seeds envpool", 1, 8, "envpool"),
+            ("sequential envpool (1 x 1 seed)", 1, 1, "envpool", 1),
+            ("1 process x 8 seeds envpool", 1, 8, "envpool", 1),
         ]
     return out
 
 
-def run_group(processes: int, seeds: int, backend: str, steps: int, env: dict[str, str]) -> dict[str, Any]:
+def run_group(
+    processes: int, seeds: int, backend: str, steps: int, env: dict[str, str], threads: int = 1
+) -> dict[str, Any]:
     """Start ``processes`` copies of proxrl_run.py at once; aggregate their records."""
     t0 = time.perf_counter()
     procs = []
     for i in range(processes):
         cmd = [str(PROXRL_PY), str(BENCH / "proxrl_run.py"), "--algo", "ppo", "--steps", str(steps)]
         cmd += ["--num-seeds", str(seeds), "--seed", str(100 * i), "--env-backend", backend, "--no-phases"]
+        cmd += ["--env-threads", str(threads)]
         pipe = subprocess.PIPE
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=pipe, stderr=pipe, text=True))
     recs = []
@@ -144,9 +148,9 @@ def main() -> None:
     try:
         for rd in range(1, args.rounds + 1):
             seq = None
-            for name, procs, seeds, backend in contenders:
+            for name, procs, seeds, backend, threads in contenders:
                 load1 = os.getloadavg()[0]
-                rec = run_group(procs, seeds, backend, args.steps, env)
+                rec = run_group(procs, seeds, backend, args.steps, env, threads)
                 seq = seq or rec["agg_sps"]  # the first contender: sequential gymnasium runs
                 row = {"round": rd, "contender": name, "processes": procs, "seeds": seeds, "load1": round(load1, 2)}
                 row |= rec | {"x_seq": rec["agg_sps"] / seq if seq else float("nan")}
