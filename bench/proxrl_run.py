@@ -43,7 +43,7 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-seeds", type=int, default=1, help="seeds trained together in this process")
     p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "gymnasium-sync", "envpool"))
-    p.add_argument("--env-threads", type=int, default=1, help="physics threads of the fast vector step")
+    p.add_argument("--env-processes", type=int, default=1, help="processes that step the envs")
     p.add_argument("--no-phases", action="store_true", help="do not time the update separately")
     p.add_argument(
         "--run-dir", action="store_true", help="write a real (temporary) run dir: CSV, TensorBoard, checkpoints"
@@ -131,7 +131,7 @@ def main() -> None:
         seed=args.seed,
         num_seeds=args.num_seeds,
         env_backend=args.env_backend,
-        env_threads=args.env_threads,
+        env_processes=args.env_processes,
         total_steps=args.steps,
         num_envs=args.num_envs,
         run_dir=tempfile.mkdtemp(prefix="proxrl-bench-run-") if args.run_dir else None,
@@ -172,7 +172,7 @@ def main() -> None:
             f"proxrl {'PPO' if args.algo == 'ppo' else 'PC-PPO ' + args.update} {args.num_envs}x{args.num_steps}"
             + (f" x {args.num_seeds} seeds" if args.num_seeds > 1 else "")
             + (f" {args.env_backend}" if args.env_backend != "gymnasium" else "")
-            + (f" {args.env_threads} threads" if args.env_threads > 1 else "")
+            + (f" {args.env_processes} env processes" if args.env_processes > 1 else "")
             + (f" run dir (ckpt every {args.checkpoint_every})" if args.run_dir else "")
         ),
         "kind": "proxrl",
@@ -182,7 +182,7 @@ def main() -> None:
         "num_envs": args.num_envs,
         "num_seeds": args.num_seeds,
         "env_backend": args.env_backend,
-        "env_threads": args.env_threads,
+        "env_processes": args.env_processes,
         "num_steps": args.num_steps,
         "iterations": n_iter,
         "steps": steps,

@@ -51,15 +51,15 @@ SB3_8 = "SB3 PPO 8x256"  # SB3 with the same 8 envs x 256 steps as proxrl's defa
 SIM_NAME = "sim 8 envs"
 SIM_ENVPOOL = "sim 8 envs envpool"
 SIM_SYNC = "sim 8 envs gymnasium-sync"
-SIM_THREADS = "sim 8 envs 2 threads"
+SIM_PROCS = "sim 8 envs 2 env processes"
 
 
 def sim_for(name: str) -> str:
     """The bare simulator a contender is compared with: the same env backend."""
     if name.endswith("envpool"):
         return SIM_ENVPOOL
-    if name.endswith("2 threads"):
-        return SIM_THREADS
+    if name.endswith("2 env processes"):
+        return SIM_PROCS
     return SIM_SYNC if name.endswith("gymnasium-sync") else SIM_NAME
 
 
@@ -112,11 +112,11 @@ def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[
         ("proxrl PC-PPO fast 8x256 envpool", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"] + ep),
     ]
     sync = ["--env-backend", "gymnasium-sync"]
-    thr = ["--env-threads", "2"]
+    procs = ["--env-processes", "2"]
     return [
         (SIM_NAME, [str(PROXRL_PY), str(BENCH / "sim.py"), "--num-envs", "8", "--steps", str(sim_steps)]),
         (SIM_SYNC, sim + sync),
-        (SIM_THREADS, sim + ["--threads", "2"]),
+        (SIM_PROCS, sim + ["--processes", "2"]),
         (SB3_NAME, [str(SB3_PY), str(BENCH / "sb3_ppo.py"), "--steps", str(steps), "--num-envs", "1"]),
         (
             SB3_8,
@@ -124,12 +124,15 @@ def contenders(steps: int, sim_steps: int, envpool: bool = False) -> list[tuple[
         ),
         ("proxrl PPO 8x256", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"]),
         ("proxrl PPO 8x256 gymnasium-sync", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + sync),
-        ("proxrl PPO 8x256 2 threads", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + thr),
+        ("proxrl PPO 8x256 2 env processes", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256"] + procs),
         ("proxrl PPO 8x256 run dir", px + ["--algo", "ppo", "--num-envs", "8", "--num-steps", "256", "--run-dir"]),
         ("proxrl PPO 1x2048", px + ["--algo", "ppo", "--num-envs", "1", "--num-steps", "2048"]),
         ("proxrl PC-PPO fast 8x256", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"]),
         ("proxrl PC-PPO exact 8x256", px + ["--algo", "pc-ppo", "--update", "exact", "--num-envs", "8"]),
-        ("proxrl PC-PPO fast 8x256 2 threads", px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"] + thr),
+        (
+            "proxrl PC-PPO fast 8x256 2 env processes",
+            px + ["--algo", "pc-ppo", "--update", "fast", "--num-envs", "8"] + procs,
+        ),
     ] + (extra if envpool else [])
 
 

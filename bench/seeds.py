@@ -41,13 +41,13 @@ FIELDS = ["round", "contender", "processes", "seeds", "steps", "wall_s", "agg_sp
 
 
 def plan(steps: int, envpool: bool) -> list[tuple[str, int, int, str, int]]:
-    """(name, processes, seeds per process, env backend, physics threads)."""
+    """(name, processes, seeds per process, env backend, env processes per run)."""
     out = [
         ("sequential (1 process x 1 seed)", 1, 1, "gymnasium", 1),
         ("process per core (2 x 1 seed)", 2, 1, "gymnasium", 1),
         ("1 process x 4 seeds", 1, 4, "gymnasium", 1),
         ("1 process x 8 seeds", 1, 8, "gymnasium", 1),
-        ("1 process x 8 seeds 2 threads", 1, 8, "gymnasium", 2),
+        ("1 process x 8 seeds, 2 env processes", 1, 8, "gymnasium", 2),
         ("2 processes x 4 seeds", 2, 4, "gymnasium", 1),
     ]
     if envpool:
@@ -59,7 +59,7 @@ def plan(steps: int, envpool: bool) -> list[tuple[str, int, int, str, int]]:
 
 
 def run_group(
-    processes: int, seeds: int, backend: str, steps: int, env: dict[str, str], threads: int = 1
+    processes: int, seeds: int, backend: str, steps: int, env: dict[str, str], env_processes: int = 1
 ) -> dict[str, Any]:
     """Start ``processes`` copies of proxrl_run.py at once; aggregate their records."""
     t0 = time.perf_counter()
@@ -67,7 +67,7 @@ def run_group(
     for i in range(processes):
         cmd = [str(PROXRL_PY), str(BENCH / "proxrl_run.py"), "--algo", "ppo", "--steps", str(steps)]
         cmd += ["--num-seeds", str(seeds), "--seed", str(100 * i), "--env-backend", backend, "--no-phases"]
-        cmd += ["--env-threads", str(threads)]
+        cmd += ["--env-processes", str(env_processes)]
         pipe = subprocess.PIPE
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=pipe, stderr=pipe, text=True))
     recs = []
@@ -148,9 +148,9 @@ def main() -> None:
     try:
         for rd in range(1, args.rounds + 1):
             seq = None
-            for name, procs, seeds, backend, threads in contenders:
+            for name, procs, seeds, backend, env_procs in contenders:
                 load1 = os.getloadavg()[0]
-                rec = run_group(procs, seeds, backend, args.steps, env, threads)
+                rec = run_group(procs, seeds, backend, args.steps, env, env_procs)
                 seq = seq or rec["agg_sps"]  # the first contender: sequential gymnasium runs
                 row = {"round": rd, "contender": name, "processes": procs, "seeds": seeds, "load1": round(load1, 2)}
                 row |= rec | {"x_seq": rec["agg_sps"] / seq if seq else float("nan")}

@@ -25,7 +25,7 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=40960, help="total env steps (all envs together)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--env-backend", default="gymnasium", choices=("gymnasium", "gymnasium-sync", "envpool"))
-    p.add_argument("--threads", type=int, default=1, help="physics threads of the fast vector step")
+    p.add_argument("--processes", type=int, default=1, help="processes that step the envs")
     args = p.parse_args()
 
     import numpy as np
@@ -34,7 +34,7 @@ def main() -> None:
     from proxrl.envs import make_vec_env
 
     load_before = loadavg()
-    envs = make_vec_env(args.env, args.num_envs, args.env_backend, args.threads)
+    envs = make_vec_env(args.env, args.num_envs, args.env_backend, args.processes)
     space = envs.single_action_space
     n_calls = max(1, args.steps // args.num_envs)
     rng = np.random.default_rng(args.seed)
@@ -52,11 +52,11 @@ def main() -> None:
         {
             "contender": f"sim {args.num_envs} envs"
             + ("" if args.env_backend == "gymnasium" else f" {args.env_backend}")
-            + (f" {args.threads} threads" if args.threads > 1 else ""),
+            + (f" {args.processes} env processes" if args.processes > 1 else ""),
             "kind": "sim",
             "env": args.env,
             "num_envs": args.num_envs,
-            "threads": args.threads,
+            "processes": args.processes,
             **rates(steps, wall, cpu),
             "episodes": episodes,
             "mean_episode_len": steps / max(episodes, 1),

@@ -168,11 +168,11 @@ class TrainConfig:
     Ant-v5 stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), else in
     Gymnasium's SyncVectorEnv; gymnasium-sync: always SyncVectorEnv (the reference); envpool: EnvPool's
     C++ vector env (``pip install proxrl[envpool]``; its own MuJoCo build, see docs/envpool.md)."""
-    env_threads: int = 1
-    """Threads that run the envs' MuJoCo physics in each vector step (MuJoCo releases the GIL), only
-    with env_backend gymnasium on the tasks proxrl.fast_mujoco steps; the outputs are the same for every
-    value, only the speed changes (docs/performance.md: faster for Hopper, Walker2d and Ant on 2 cores,
-    slower for HalfCheetah, whose physics is too cheap to split)."""
+    env_processes: int = 1
+    """Processes that step the envs, this one included (proxrl.env_workers: the envs are cut into this
+    many slices, each stepped on its own core), only with env_backend gymnasium on the tasks
+    proxrl.fast_mujoco steps. The outputs are the same for every value, only the speed changes
+    (docs/performance.md)."""
     run_dir: str | None = None
     """Run directory (config, metrics, TensorBoard, checkpoints); None writes nothing to disk."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
@@ -297,22 +297,22 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
         )
 
 
-def _check_env_threads(cfg: TrainConfig) -> None:
-    _positive("env_threads", cfg.env_threads, integer=True)
-    if cfg.env_threads == 1:
+def _check_env_processes(cfg: TrainConfig) -> None:
+    _positive("env_processes", cfg.env_processes, integer=True)
+    if cfg.env_processes == 1:
         return
     from proxrl.fast_mujoco import TASKS
 
     if cfg.env_backend != "gymnasium" or cfg.env not in TASKS:
         raise ConfigError(
-            "env_threads",
-            cfg.env_threads,
+            "env_processes",
+            cfg.env_processes,
             f"above 1 needs env_backend 'gymnasium' and one of {sorted(TASKS)} "
             f"(got env_backend '{cfg.env_backend}', env '{cfg.env}')",
         )
     n = cfg.num_envs * cfg.num_seeds
-    if cfg.env_threads > n:
-        raise ConfigError("env_threads", cfg.env_threads, f"must be at most num_envs * num_seeds = {n}")
+    if cfg.env_processes > n:
+        raise ConfigError("env_processes", cfg.env_processes, f"must be at most num_envs * num_seeds = {n}")
 
 
 def validate(cfg: TrainConfig) -> None:
@@ -325,7 +325,7 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
     _positive("num_envs", cfg.num_envs, integer=True)
     _positive("num_seeds", cfg.num_seeds, integer=True)
-    _check_env_threads(cfg)
+    _check_env_processes(cfg)
     if cfg.seed + cfg.num_seeds > 2**31:
         raise ConfigError("num_seeds", cfg.num_seeds, f"seed + num_seeds must stay below 2**31 (seed is {cfg.seed})")
     _positive("total_steps", cfg.total_steps, integer=True)

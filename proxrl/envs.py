@@ -64,20 +64,21 @@ def check_env_id(env_id: str) -> None:
         raise ConfigError("env", env_id, f"is not a registered Gymnasium id{closest(env_id, list(gym.registry))}")
 
 
-def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium", threads: int = 1) -> gym.vector.VectorEnv:
+def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium", processes: int = 1) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: Gymnasium's envs in a
     :class:`proxrl.fast_mujoco.MujocoVectorEnv` (``backend="gymnasium"`` and a task it supports:
     bit-identical outputs, faster) or a Gymnasium SyncVectorEnv (any other id, or
     ``backend="gymnasium-sync"``); with ``backend="envpool"`` an
-    :class:`proxrl.envpool_backend.EnvPoolVectorEnv`. ``threads``: the fast vector step's physics
-    threads (same outputs; ignored when Gymnasium's SyncVectorEnv is used)."""
+    :class:`proxrl.envpool_backend.EnvPoolVectorEnv`. ``processes`` > 1 splits the fast vector step
+    over that many processes (:class:`proxrl.env_workers.ProcessVectorEnv`, same outputs; ignored when
+    Gymnasium's SyncVectorEnv is used)."""
     if backend == "envpool":
         from proxrl.envpool_backend import EnvPoolVectorEnv
 
         envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
     elif backend in ("gymnasium", "gymnasium-sync"):
         check_env_id(env_id)
-        fast = make_fast_vec_env(env_id, num_envs, threads=threads) if backend == "gymnasium" else None
+        fast = make_fast_vec_env(env_id, num_envs, processes=processes) if backend == "gymnasium" else None
         if fast is not None:
             envs = fast
         else:

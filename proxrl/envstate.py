@@ -69,7 +69,10 @@ def _set_one(env: Any, state: dict[str, Any]) -> None:
 
 
 def get_env_states(envs: Any) -> list[dict[str, Any]] | None:
-    """JSON-ready states of every sub-env of a SyncVectorEnv, or ``None`` if any cannot be captured."""
+    """JSON-ready states of every sub-env of a SyncVectorEnv, or ``None`` if any cannot be captured; a
+    vector env with its own ``get_env_states()`` (envs in several processes) answers for itself."""
+    if hasattr(envs, "get_env_states"):
+        return envs.get_env_states()
     sub = getattr(envs, "envs", None)
     if sub is None:
         return None
@@ -79,5 +82,8 @@ def get_env_states(envs: Any) -> list[dict[str, Any]] | None:
 
 def set_env_states(envs: Any, states: list[dict[str, Any]]) -> None:
     """Restore states captured by :func:`get_env_states` (after ``envs.reset``)."""
+    if hasattr(envs, "set_env_states"):
+        envs.set_env_states(states)
+        return
     for env, s in zip(envs.envs, states, strict=True):
         _set_one(env, s)

@@ -26,9 +26,7 @@ with ``env_backend="gymnasium-sync"``.
 
 from __future__ import annotations
 
-import threading
 import warnings
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -37,7 +35,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-__all__ = ["TASKS", "MujocoVectorEnv", "PhysicsThreads", "make_fast_vec_env"]
+__all__ = ["TASKS", "MujocoVectorEnv", "make_fast_vec_env"]
 
 CHECK_STEPS = 300  # steps of the construction-time comparison with Gymnasium's own step
 
@@ -143,91 +141,12 @@ def _time_limit(env: gym.Env) -> Any:
     return None
 
 
-class PhysicsThreads:
-    """``n - 1`` persistent worker threads that, with the calling thread, run ``work(lo, hi)`` on ``n``
-    contiguous slices of ``range(num_envs)`` at once; :meth:`run` returns when every slice is done.
-
-    MuJoCo's ``mj_step`` releases the GIL, so the slices' physics run on separate cores. Each env is
-    stepped by exactly the same calls as in one thread, so the outputs do not change, only the time.
-    The hand-offs are bare locks used as binary semaphores (cheaper than ``threading.Event``). An
-    exception in a worker is re-raised by :meth:`run`.
-    """
-
-    def __init__(self, n: int, num_envs: int, work: Callable[[int, int], None]) -> None:
-        if not 1 <= n <= num_envs:
-            raise ValueError(f"physics threads must be in [1, num_envs={num_envs}], got {n}")
-        bounds = np.linspace(0, num_envs, n + 1).round().astype(int)
-        self.slices = [(int(lo), int(hi)) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True)]
-        self._work = work
-        self._go = [_locked() for _ in self.slices[1:]]  # released by run(): work on your slice
-        self._done = [_locked() for _ in self.slices[1:]]  # released by a worker: slice done
-        self._error: list[BaseException | None] = [None] * len(self._go)
-        self._closed = False
-        self._threads = [
-            threading.Thread(target=self._worker, args=(j,), daemon=True, name=f"proxrl-physics-{j + 1}")
-            for j in range(len(self._go))
-        ]
-        for t in self._threads:
-            t.start()
-
-    def _worker(self, j: int) -> None:
-        lo, hi = self.slices[j + 1]
-        while True:
-            self._go[j].acquire()
-            if self._closed:
-                return
-            try:
-                self._work(lo, hi)
-            except BaseException as e:  # noqa: BLE001 - handed to the caller of run()
-                self._error[j] = e
-            self._done[j].release()
-
-    def run(self) -> None:
-        """``work`` on every slice, the first in this thread; re-raises a worker's exception."""
-        if self._closed:
-            raise RuntimeError("PhysicsThreads.run after close()")
-        for go in self._go:
-            go.release()
-        first: BaseException | None = None
-        try:
-            self._work(*self.slices[0])
-        except BaseException as e:  # noqa: BLE001 - raised below, once the workers are done
-            first = e
-        for done in self._done:
-            done.acquire()
-        errors = [e for e in [first, *self._error] if e is not None]
-        self._error = [None] * len(self._go)
-        if errors:
-            raise errors[0]
-
-    def close(self) -> None:
-        """Stop the workers (idempotent)."""
-        if self._closed:
-            return
-        self._closed = True
-        for go in self._go:
-            go.release()
-        for t in self._threads:
-            if t is not threading.current_thread():
-                t.join()
-
-
-def _locked() -> threading.Lock:
-    lock = threading.Lock()
-    lock.acquire()
-    return lock
-
-
 class MujocoVectorEnv(gym.vector.VectorEnv):
-    """``num_envs`` Gymnasium envs of a task in :data:`TASKS`, stepped together (module docstring).
-
-    ``threads``: how many threads run the envs' MuJoCo calls (:class:`PhysicsThreads`; 1: only the
-    calling thread). The outputs are the same for every value.
-    """
+    """``num_envs`` Gymnasium envs of a task in :data:`TASKS`, stepped together (module docstring)."""
 
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
-    def __init__(self, env_id: str, num_envs: int, threads: int = 1, **kwargs: Any) -> None:
+    def __init__(self, env_id: str, num_envs: int, **kwargs: Any) -> None:
         if env_id not in TASKS:
             raise ValueError(f"{env_id} has no fast vector step; supported: {sorted(TASKS)}")
         self.task = TASKS[env_id]
@@ -253,9 +172,6 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
         self._cfrc = np.empty((num_envs, u.model.nbody, 6)) if self.task.cfrc else None
         # the body whose x position gives the velocity (None: qpos[0])
         self._body = None if self.task.x_body is None else u.data.body(getattr(u, self.task.x_body)).id
-        self._actions = np.empty(self.action_space.shape, self.action_space.dtype)  # of the current step
-        self._pool = PhysicsThreads(threads, num_envs, _weak_slice(self)) if threads > 1 else None
-        self.threads = threads
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Each env's own ``reset(seed=...)``; ``seed`` an int (env i gets seed + i) or one per env."""
@@ -266,20 +182,17 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
         obs = [e.reset(seed=s, options=options)[0] for e, s in zip(self.envs, seeds, strict=True)]
         return np.stack(obs), {}
 
-    def _physics_slice(self, lo: int, hi: int) -> None:
-        """For envs ``lo..hi-1``, ``MujocoEnv.do_simulation``'s MuJoCo calls with ``self._actions``;
-        collect positions, velocities (and forces)."""
-        qpos, qvel, x_before, x_after, cfrc, body, actions = (
+    def _physics(self, actions: np.ndarray) -> None:
+        """Per env, ``MujocoEnv.do_simulation``'s MuJoCo calls; collect positions, velocities (and forces)."""
+        qpos, qvel, x_before, x_after, cfrc, body = (
             self._qpos,
             self._qvel,
             self._x_before,
             self._x_after,
             self._cfrc,
             self._body,
-            self._actions,
         )
-        for i in range(lo, hi):
-            u = self._units[i]
+        for i, u in enumerate(self._units):
             m, d = u.model, u.data
             x_before[i] = d.qpos[0] if body is None else d.xpos[body, 0]
             d.ctrl[:] = actions[i]
@@ -290,14 +203,6 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
             x_after[i] = d.qpos[0] if body is None else d.xpos[body, 0]
             if cfrc is not None:
                 cfrc[i] = d.cfrc_ext
-
-    def _physics(self, actions: np.ndarray) -> None:
-        """The physics of every env, in :attr:`threads` threads."""
-        self._actions = actions  # as given (its dtype reaches data.ctrl, as in Gymnasium)
-        if self._pool is None:
-            self._physics_slice(0, self.num_envs)
-        else:
-            self._pool.run()
 
     def step(self, actions: np.ndarray):
         actions = np.asarray(actions)
@@ -321,27 +226,8 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
         return obs, reward, terminated, truncated, info
 
     def close(self, **kwargs: Any) -> None:
-        if self._pool is not None:
-            self._pool.close()
         for e in self.envs:
             e.close()
-
-    def __del__(self) -> None:
-        pool = getattr(self, "_pool", None)
-        if pool is not None:
-            pool.close()
-
-
-def _weak_slice(env: MujocoVectorEnv) -> Callable[[int, int], None]:
-    """``env._physics_slice`` without a reference to ``env`` (the worker threads must not keep it alive)."""
-    ref = weakref.ref(env)
-
-    def work(lo: int, hi: int) -> None:
-        target = ref()
-        if target is not None:
-            target._physics_slice(lo, hi)
-
-    return work
 
 
 def matches_gymnasium(env_id: str, steps: int = CHECK_STEPS, seed: int = 12345, **kwargs: Any) -> str | None:
@@ -378,9 +264,10 @@ def matches_gymnasium(env_id: str, steps: int = CHECK_STEPS, seed: int = 12345, 
         fast.close()
 
 
-def make_fast_vec_env(env_id: str, num_envs: int, threads: int = 1, **kwargs: Any) -> gym.vector.VectorEnv | None:
-    """A :class:`MujocoVectorEnv` if ``env_id`` is in :data:`TASKS` and passes :func:`matches_gymnasium`;
-    ``None`` otherwise (with a warning when the check failed), so the caller uses Gymnasium's."""
+def make_fast_vec_env(env_id: str, num_envs: int, processes: int = 1, **kwargs: Any) -> gym.vector.VectorEnv | None:
+    """A :class:`MujocoVectorEnv` (``processes`` 1) or a :class:`proxrl.env_workers.ProcessVectorEnv` of
+    ``processes`` slices if ``env_id`` is in :data:`TASKS` and passes :func:`matches_gymnasium`; ``None``
+    otherwise (with a warning when the check failed), so the caller uses Gymnasium's."""
     if env_id not in TASKS:
         return None
     try:
@@ -394,4 +281,8 @@ def make_fast_vec_env(env_id: str, num_envs: int, threads: int = 1, **kwargs: An
             stacklevel=2,
         )
         return None
-    return MujocoVectorEnv(env_id, num_envs, threads=threads, **kwargs)
+    if processes > 1:
+        from proxrl.env_workers import ProcessVectorEnv
+
+        return ProcessVectorEnv(env_id, num_envs, processes, **kwargs)
+    return MujocoVectorEnv(env_id, num_envs, **kwargs)

@@ -139,7 +139,7 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_threads)
+    envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes)
     try:
         with _StopOnSignal() as stop:
             return _train(cfg, envs, callback, resume, stop)

@@ -21,10 +21,10 @@ def _sync(env_id: str, n: int, **kwargs) -> gym.vector.VectorEnv:
     )
 
 
-def _compare(env_id: str, steps: int, n: int = 4, scale: float = 0.5, threads: int = 1, **kwargs) -> tuple[int, int]:
-    """Step both vectors with the same float32 actions; assert identical outputs; return the numbers of
-    terminations and truncations seen."""
-    ref, fast = _sync(env_id, n, **kwargs), fm.MujocoVectorEnv(env_id, n, threads=threads, **kwargs)
+def _compare(env_id: str, steps: int, n: int = 4, scale: float = 0.5, make=None, **kwargs) -> tuple[int, int]:
+    """Step Gymnasium's SyncVectorEnv and ``make(env_id, n, **kwargs)`` (default: MujocoVectorEnv) with the
+    same float32 actions; assert identical outputs; return the numbers of terminations and truncations."""
+    ref, fast = _sync(env_id, n, **kwargs), (make or fm.MujocoVectorEnv)(env_id, n, **kwargs)
     seeds = [7 + i for i in range(n)]
     o_ref, _ = ref.reset(seed=seeds)
     o_fast, _ = fast.reset(seed=seeds)
@@ -56,60 +56,6 @@ def test_bit_identical_to_sync_vector_env_with_terminations_and_truncations(env_
     assert n_trunc > 0
     if env_id in ("Hopper-v5", "Walker2d-v5"):  # they fall; HalfCheetah never ends, Ant rarely flips
         assert n_term > 0
-
-
-@pytest.mark.parametrize("env_id", ["Hopper-v5", "Ant-v5"])
-def test_physics_threads_give_the_same_outputs(env_id):
-    # 3 threads over 5 envs: uneven slices (2, 1, 2), the calling thread and two workers
-    n_term, n_trunc = _compare(env_id, 300, n=5, scale=1.0, threads=3, max_episode_steps=20)
-    assert n_trunc > 0
-    if env_id == "Hopper-v5":
-        assert n_term > 0
-
-
-def test_physics_threads_slices_errors_and_close():
-    seen = []
-
-    def work(lo, hi):
-        seen.append((lo, hi))
-        if lo == 3 and fail:
-            raise FloatingPointError("physics of envs 3-4")
-
-    fail = False
-    pool = fm.PhysicsThreads(3, 5, work)
-    assert pool.slices == [(0, 2), (2, 3), (3, 5)]
-    pool.run()
-    assert sorted(seen) == [(0, 2), (2, 3), (3, 5)]
-    fail = True
-    with pytest.raises(FloatingPointError, match="envs 3-4"):
-        pool.run()
-    fail = False
-    seen.clear()
-    pool.run()  # the failure is not left behind
-    assert sorted(seen) == [(0, 2), (2, 3), (3, 5)]
-    pool.close()
-    pool.close()
-    assert not any(t.is_alive() for t in pool._threads)
-    with pytest.raises(RuntimeError, match="after close"):
-        pool.run()
-    with pytest.raises(ValueError, match=r"physics threads must be in \[1, num_envs=4\], got 5"):
-        fm.PhysicsThreads(5, 4, work)
-
-
-def test_an_unclosed_threaded_env_is_collected_with_its_threads():
-    import gc
-    import threading
-
-    envs = fm.MujocoVectorEnv("Hopper-v5", 4, threads=2)
-    envs.reset(seed=0)
-    envs.step(np.zeros((4, 3), np.float32))
-    worker = envs._pool._threads[0]
-    assert worker.is_alive()
-    del envs
-    gc.collect()
-    worker.join(timeout=5)
-    assert not worker.is_alive()
-    assert not any(t.name.startswith("proxrl-physics") for t in threading.enumerate())
 
 
 def test_bit_identical_over_long_episodes_on_hopper():
@@ -182,13 +128,13 @@ def test_env_state_capture_restores_the_same_future():
 
 
 def test_training_is_bit_identical_with_either_step():
-    def run(backend, threads=1):
+    def run(backend, processes=1):
         cfg = TrainConfig(
             env="Hopper-v5",
             total_steps=2 * 2 * 64,
             num_envs=2,
             env_backend=backend,
-            env_threads=threads,
+            env_processes=processes,
             ppo=PPOConfig(num_steps=64, num_minibatches=4, num_epochs=2),
             progress=False,
             tensorboard=False,
@@ -197,9 +143,9 @@ def test_training_is_bit_identical_with_either_step():
         train(cfg, callback=lambda it, row: rows.append(row))
         return rows
 
-    fast, sync, threaded = run("gymnasium"), run("gymnasium-sync"), run("gymnasium", 2)
+    fast, sync, split = run("gymnasium"), run("gymnasium-sync"), run("gymnasium", 2)
     assert len(fast) == 2
-    for a, b in [*zip(fast, sync, strict=True), *zip(fast, threaded, strict=True)]:
+    for a, b in [*zip(fast, sync, strict=True), *zip(fast, split, strict=True)]:
         for k in a:
             if k not in ("charts/sps", "charts/time"):
                 assert a[k] == b[k] or (np.isnan(a[k]) and np.isnan(b[k])), k

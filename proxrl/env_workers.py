@@ -1,0 +1,344 @@
+"""The fast vector step split over processes: ``TrainConfig.env_processes``.
+
+:class:`ProcessVectorEnv` holds ``num_envs`` envs of a task :mod:`proxrl.fast_mujoco` steps, cut into
+``processes`` contiguous slices. Slice 0 is a :class:`~proxrl.fast_mujoco.MujocoVectorEnv` in this
+process; every other slice is a ``MujocoVectorEnv`` in its own worker process. One vector step:
+
+1. write the actions of every worker's envs into its shared buffer and wake it (one short message);
+2. step slice 0 here while the workers step theirs, each on its own core;
+3. wait for every worker, read its observations, rewards, terminations, truncations and final
+   observations from the shared buffer.
+
+Each env is stepped by exactly the calls it gets in one process (its own ``gym.make`` env, its RNG,
+its ``TimeLimit``), so the outputs are bit-identical to ``MujocoVectorEnv`` and to Gymnasium's
+``SyncVectorEnv`` (tests/test_env_workers.py); only the time changes. Threads cannot do this: every
+``mj_step`` call gives up and takes back the GIL, and on 2 cores those hand-offs cost more than the
+physics they overlap (measured in docs/performance.md).
+
+Workers are plain subprocesses (``python -c`` with :data:`_BOOT`), not ``multiprocessing``: they import
+only this module, :mod:`proxrl.fast_mujoco`, Gymnasium and MuJoCo (not JAX, not the caller's
+``__main__``), and talk over a socket pair with a memory-mapped file for the arrays. A worker whose
+parent goes away exits at its next read. POSIX only (the socket and the file are passed as fds).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import mmap
+import os
+import pickle
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from multiprocessing.connection import Connection
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from proxrl.fast_mujoco import MujocoVectorEnv
+
+__all__ = ["ProcessVectorEnv", "EnvWorkerError"]
+
+# started as ``python -c _BOOT <package dir> <json args>``: import proxrl.fast_mujoco and this module
+# without running proxrl/__init__ (which imports JAX)
+_BOOT = (
+    "import sys, types; pkg = types.ModuleType('proxrl'); pkg.__path__ = [sys.argv[1]]; "
+    "sys.modules['proxrl'] = pkg; from proxrl.env_workers import _worker_main; _worker_main(sys.argv[2])"
+)
+_STEP = b"s"  # a step request: _STEP + the actions' dtype (numpy dtype.str); anything else is a pickle
+SPIN_S = 0.002  # how long a waiting side polls before it blocks (a blocked process wakes up slowly)
+
+
+def _recv(conn: Connection, spin_s: float = SPIN_S) -> bytes:
+    """``conn.recv_bytes()``, polling for up to ``spin_s`` first: waking a process that sleeps in the
+    kernel takes tens of microseconds (more in a VM), as long as a small env step."""
+    end = time.perf_counter() + spin_s
+    while not conn.poll() and time.perf_counter() < end:
+        pass
+    return conn.recv_bytes()
+
+
+class EnvWorkerError(RuntimeError):
+    """A worker process failed: its traceback, or that it exited."""
+
+
+def _layout(n: int, obs_dim: int, act_dim: int) -> list[tuple[str, tuple[int, ...], str]]:
+    """(name, shape, dtype) of the arrays in a worker's shared buffer, float64 first (aligned)."""
+    return [
+        ("actions", (n, act_dim), "<f8"),  # float64 holds float32/float64 actions exactly
+        ("obs", (n, obs_dim), "<f8"),
+        ("final_obs", (n, obs_dim), "<f8"),
+        ("reward", (n,), "<f8"),
+        ("terminated", (n,), "|b1"),
+        ("truncated", (n,), "|b1"),
+        ("done", (n,), "|b1"),
+    ]
+
+
+def _views(buf: Any, layout: list[tuple[str, tuple[int, ...], str]]) -> dict[str, np.ndarray]:
+    out, offset = {}, 0
+    for name, shape, dtype in layout:
+        a = np.ndarray(shape, dtype, buffer=buf, offset=offset)
+        out[name] = a
+        offset += a.nbytes
+    return out
+
+
+def _nbytes(layout: list[tuple[str, tuple[int, ...], str]]) -> int:
+    return sum(int(np.prod(shape)) * np.dtype(dtype).itemsize for _, shape, dtype in layout)
+
+
+def _worker_main(arg: str) -> None:
+    """A worker: build its MujocoVectorEnv, then serve steps and commands until told to close."""
+    spec = json.loads(arg)
+    # Ctrl-C or a SIGTERM to the process group is the parent's to handle (it checkpoints, then closes us)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    conn = Connection(spec["sock_fd"])
+    try:
+        env = MujocoVectorEnv(spec["env_id"], spec["num_envs"], **spec["kwargs"])
+        obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
+        layout = _layout(spec["num_envs"], obs_dim, act_dim)
+        with open(spec["buf_fd"], "r+b", buffering=0, closefd=False) as f:
+            mem = mmap.mmap(f.fileno(), _nbytes(layout))
+        v = _views(mem, layout)
+    except BaseException:  # noqa: BLE001 - reported to the parent, which raises it
+        conn.send(("error", traceback.format_exc()))
+        return
+    conn.send(("ready", None))
+    while True:
+        try:
+            msg = _recv(conn)
+        except (EOFError, OSError):  # the parent is gone
+            break
+        try:
+            if msg[:1] == _STEP:
+                obs, reward, term, trunc, info = env.step(v["actions"].astype(np.dtype(msg[1:].decode())))
+                for name, x in (("obs", obs), ("reward", reward)):
+                    if x.dtype != np.float64:
+                        raise TypeError(f"the {name} is {x.dtype}, the shared buffer float64")
+                v["obs"][...], v["reward"][...], v["terminated"][...], v["truncated"][...] = obs, reward, term, trunc
+                done = info.get("_final_obs")
+                v["done"][...] = False if done is None else done
+                if done is not None:
+                    v["final_obs"][done] = info["final_obs"][done]
+                conn.send_bytes(b"k")
+                continue
+            cmd, args = pickle.loads(msg)
+            if cmd == "close":
+                env.close()
+                conn.send(("ok", None))
+                break
+            if cmd == "reset":
+                conn.send(("ok", env.reset(seed=args[0], options=args[1])[0]))
+            elif cmd == "get_states":
+                from proxrl.envstate import get_env_states
+
+                conn.send(("ok", get_env_states(env)))
+            elif cmd == "set_states":
+                from proxrl.envstate import set_env_states
+
+                set_env_states(env, args)
+                conn.send(("ok", None))
+            else:
+                conn.send(("error", f"unknown command {cmd!r}"))
+        except BaseException:  # noqa: BLE001 - reported to the parent, which raises it
+            conn.send(("error", traceback.format_exc()))
+    mem.close()
+    conn.close()
+
+
+class _Worker:
+    """The parent's handle on one worker process and its shared buffer."""
+
+    def __init__(self, env_id: str, lo: int, hi: int, obs_dim: int, act_dim: int, kwargs: dict[str, Any]) -> None:
+        self.lo, self.hi, self.name = lo, hi, f"env worker for envs {lo}-{hi - 1} of {env_id}"
+        layout = _layout(hi - lo, obs_dim, act_dim)
+        shm_dir = "/dev/shm" if os.path.isdir("/dev/shm") else None
+        self._file = tempfile.TemporaryFile(dir=shm_dir)  # noqa: SIM115 - lives as long as the worker
+        os.ftruncate(self._file.fileno(), _nbytes(layout))
+        self._mem = mmap.mmap(self._file.fileno(), _nbytes(layout))
+        self.v = _views(self._mem, layout)
+        ours, theirs = socket.socketpair()
+        spec = {
+            "env_id": env_id,
+            "num_envs": hi - lo,
+            "kwargs": kwargs,
+            "sock_fd": theirs.fileno(),
+            "buf_fd": self._file.fileno(),
+        }
+        pkg = os.path.dirname(os.path.abspath(__file__))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _BOOT, pkg, json.dumps(spec)],
+            pass_fds=(theirs.fileno(), self._file.fileno()),
+            stdin=subprocess.DEVNULL,
+        )
+        theirs.close()
+        self.conn = Connection(ours.detach())
+        self._closed = False
+
+    def wait_ready(self) -> None:
+        self.reply()
+
+    def reply(self) -> Any:
+        try:
+            kind, value = self.conn.recv()
+        except (EOFError, OSError) as e:
+            raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+        if kind == "error":
+            raise EnvWorkerError(f"{self.name} failed:\n{value}")
+        return value
+
+    def send(self, msg: bytes) -> None:
+        try:
+            self.conn.send_bytes(msg)
+        except OSError as e:
+            raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+
+    def call(self, cmd: str, args: Any = None) -> Any:
+        self.send(pickle.dumps((cmd, args)))
+        return self.reply()
+
+    def start_step(self, actions: np.ndarray, dtype: bytes) -> None:
+        self.v["actions"][...] = actions
+        self.send(_STEP + dtype)
+
+    def finish_step(self) -> None:
+        try:
+            msg = _recv(self.conn)
+        except (EOFError, OSError) as e:
+            raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+        if msg != b"k":
+            kind, value = pickle.loads(msg)
+            raise EnvWorkerError(f"{self.name} failed:\n{value}")
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.proc.poll() is None:
+                self.call("close")
+        except (EnvWorkerError, OSError):
+            pass
+        self.conn.close()
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.v = {}
+        self._mem.close()
+        self._file.close()
+
+
+class ProcessVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` envs of a :data:`proxrl.fast_mujoco.TASKS` task in ``processes`` processes, this one
+    included (module docstring); the outputs are those of ``MujocoVectorEnv(env_id, num_envs)``."""
+
+    metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+
+    def __init__(self, env_id: str, num_envs: int, processes: int = 2, **kwargs: Any) -> None:
+        if not 2 <= processes <= num_envs:
+            raise ValueError(f"processes must be in [2, num_envs={num_envs}], got {processes}")
+        if os.name != "posix":
+            raise OSError("env processes need a POSIX system (fds are passed to the workers)")
+        bounds = np.linspace(0, num_envs, processes + 1).round().astype(int).tolist()
+        self.local = MujocoVectorEnv(env_id, bounds[1], **kwargs)
+        self.num_envs = num_envs
+        self.single_observation_space = self.local.single_observation_space
+        self.single_action_space = self.local.single_action_space
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
+        self.spec = self.local.spec
+        self.render_mode = None
+        self.processes = processes
+        obs_dim, act_dim = self.single_observation_space.shape[0], self.single_action_space.shape[0]
+        self.workers: list[_Worker] = []
+        try:
+            for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True):
+                self.workers.append(_Worker(env_id, lo, hi, obs_dim, act_dim, kwargs))
+            for w in self.workers:
+                w.wait_ready()
+        except BaseException:
+            self.close()
+            raise
+        self._n0 = bounds[1]
+
+    @property
+    def envs(self) -> list[gym.Env]:
+        """The envs of this process's slice (the first ones); the others live in the workers."""
+        return self.local.envs
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        """Each env's own ``reset(seed=...)``; ``seed`` an int (env i gets seed + i) or one per env."""
+        if seed is None or isinstance(seed, int):
+            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
+        for w in self.workers:
+            w.send(pickle.dumps(("reset", (seeds[w.lo : w.hi], options))))
+        parts = [self.local.reset(seed=seeds[: self._n0], options=options)[0]]
+        parts += [w.reply() for w in self.workers]
+        return np.concatenate(parts), {}
+
+    def step(self, actions: np.ndarray):
+        actions = np.asarray(actions)
+        if actions.shape != self.action_space.shape:
+            raise ValueError(f"actions of shape {actions.shape}; expected {self.action_space.shape}")
+        dtype = actions.dtype.str.encode()
+        for w in self.workers:
+            w.start_step(actions[w.lo : w.hi], dtype)
+        obs0, rew0, term0, trunc0, info0 = self.local.step(actions[: self._n0])
+        for w in self.workers:
+            w.finish_step()
+        vs = [w.v for w in self.workers]
+        obs = np.concatenate([obs0, *(v["obs"] for v in vs)])
+        reward = np.concatenate([rew0, *(v["reward"] for v in vs)])
+        terminated = np.concatenate([term0, *(v["terminated"] for v in vs)])
+        truncated = np.concatenate([trunc0, *(v["truncated"] for v in vs)])
+        done = terminated | truncated
+        info: dict[str, Any] = {}
+        if done.any():
+            final = np.zeros_like(obs)
+            if "final_obs" in info0:
+                final[: self._n0][info0["_final_obs"]] = info0["final_obs"][info0["_final_obs"]]
+            for w, v in zip(self.workers, vs, strict=True):
+                final[w.lo : w.hi][v["done"]] = v["final_obs"][v["done"]]
+            info = {"final_obs": final, "_final_obs": done}
+        return obs, reward, terminated, truncated, info
+
+    def get_env_states(self) -> list[dict[str, Any]] | None:
+        """:func:`proxrl.envstate.get_env_states` of every slice, in env order (``None`` if any is)."""
+        from proxrl.envstate import get_env_states
+
+        parts = [get_env_states(self.local), *(w.call("get_states") for w in self.workers)]
+        return None if any(p is None for p in parts) else [s for p in parts for s in p]
+
+    def set_env_states(self, states: list[dict[str, Any]]) -> None:
+        """Restore states from :meth:`get_env_states`."""
+        from proxrl.envstate import set_env_states
+
+        if len(states) != self.num_envs:
+            raise ValueError(f"{len(states)} env states for {self.num_envs} envs")
+        set_env_states(self.local, states[: self._n0])
+        for w in self.workers:
+            w.call("set_states", states[w.lo : w.hi])
+
+    def close(self, **kwargs: Any) -> None:
+        for w in getattr(self, "workers", []):
+            w.close()
+        if hasattr(self, "local"):
+            self.local.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # at interpreter shutdown modules may be gone
+            self.close()

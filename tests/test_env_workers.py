@@ -1,0 +1,123 @@
+"""proxrl.env_workers: envs stepped in several processes give exactly what one process gives."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from proxrl import fast_mujoco as fm
+from proxrl.env_workers import EnvWorkerError, ProcessVectorEnv
+from proxrl.envs import make_vec_env
+from proxrl.envstate import get_env_states, set_env_states
+from proxrl.train import train
+from tests.test_fast_mujoco import _compare
+
+
+@pytest.mark.parametrize("env_id", ["Hopper-v5", "Ant-v5"])
+def test_three_processes_are_bit_identical_to_gymnasium(env_id):
+    # 5 envs in 3 processes: uneven slices (2 here, 1 and 2 in the workers)
+    def make(env_id, n, **kwargs):
+        return ProcessVectorEnv(env_id, n, 3, **kwargs)
+
+    n_term, n_trunc = _compare(env_id, 300, n=5, scale=1.0, make=make, max_episode_steps=20)
+    assert n_trunc > 0
+    if env_id == "Hopper-v5":
+        assert n_term > 0
+
+
+def test_float64_actions_reach_the_workers_as_float64():
+    # Gymnasium computes the control cost in the actions' dtype: float64 must stay float64
+    a = np.random.default_rng(0).uniform(-1, 1, (4, 3)) / 3.0  # float64, not representable in float32
+    rewards = {}
+    for name, envs, actions in (
+        ("one", fm.MujocoVectorEnv("Hopper-v5", 4), a),
+        ("split", ProcessVectorEnv("Hopper-v5", 4, 2), a),
+        ("float32", fm.MujocoVectorEnv("Hopper-v5", 4), a.astype(np.float32)),
+    ):
+        envs.reset(seed=1)
+        rewards[name] = envs.step(actions)[1]
+        envs.close()
+    assert np.array_equal(rewards["one"], rewards["split"])
+    assert not np.array_equal(rewards["split"][2:], rewards["float32"][2:])  # a cast would show
+
+
+def test_env_states_of_every_process_are_captured_and_restored():
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    envs.reset(seed=3)
+    a = np.full((4, 3), 0.3, np.float32)
+    for _ in range(25):
+        envs.step(a)
+    states = get_env_states(envs)
+    assert states is not None and len(states) == 4
+    first = [envs.step(a) for _ in range(40)]
+    set_env_states(envs, states)
+    again = [envs.step(a) for _ in range(40)]
+    for x, y in zip(first, again, strict=True):
+        for k in range(4):
+            assert np.array_equal(x[k], y[k])
+    assert states[2] != states[0]  # the workers' envs are in it, not copies of env 0
+    envs.close()
+
+
+def test_a_dead_worker_is_named_and_close_still_works():
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    envs.reset(seed=0)
+    os.kill(envs.workers[0].proc.pid, signal.SIGKILL)
+    envs.workers[0].proc.wait()
+    with pytest.raises(EnvWorkerError, match="env worker for envs 2-3 of Hopper-v5 exited"):
+        envs.step(np.zeros((4, 3), np.float32))
+    envs.close()
+    envs.close()
+
+
+def test_an_error_in_a_worker_comes_back_with_its_traceback():
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    envs.reset(seed=0)
+    with pytest.raises(EnvWorkerError, match="(?s)envs 2-3 .*failed.*KeyError"):
+        envs.set_env_states(get_env_states(envs)[:2] + [{}, {}])  # the workers' states without their fields
+    envs.close()
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match=r"processes must be in \[2, num_envs=2\], got 3"):
+        ProcessVectorEnv("Hopper-v5", 2, 3)
+    with pytest.raises(ValueError, match="has no fast vector step"):
+        ProcessVectorEnv("Pendulum-v1", 4, 2)
+
+
+def test_workers_exit_when_closed_or_collected():
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    proc = envs.workers[0].proc
+    envs.close()
+    assert proc.poll() == 0
+    envs = make_vec_env("Hopper-v5", 4, processes=2)
+    assert isinstance(envs, ProcessVectorEnv)
+    proc = envs.workers[0].proc
+    del envs
+    import gc
+
+    gc.collect()
+    assert proc.wait(timeout=10) == 0
+
+
+def test_interrupt_and_resume_with_env_processes_is_bit_identical(tmp_path):
+    import jax
+
+    from proxrl.checkpoint import latest_checkpoint, load_checkpoint
+    from proxrl.train import resume
+    from tests.test_resume import _hopper, _rows, _run_script
+
+    straight = train(_hopper(tmp_path / "straight", "pc-ppo"))
+    cfg = _hopper(tmp_path / "split", "pc-ppo", env_processes=2)
+    # a fresh process trains 2 of the 4 iterations with its envs in 2 processes, then SIGTERM stops it
+    proc = _run_script(
+        cfg, "train(cfg, callback=lambda it, row: os.kill(os.getpid(), signal.SIGTERM) if it == 1 else None)"
+    )
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err.decode()
+    assert load_checkpoint(latest_checkpoint(tmp_path / "split" / "checkpoints"))["meta"]["iteration"] == 2
+    resumed = resume(tmp_path / "split")
+    assert _rows(tmp_path / "split") == _rows(tmp_path / "straight")
+    for x, y in zip(jax.tree.leaves(straight.learner), jax.tree.leaves(resumed.learner), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
