@@ -32,6 +32,23 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _common import emit, loadavg, peak_rss_mib  # noqa: E402
 
 
+def children_cpu_s() -> float:
+    """CPU seconds used so far by this process's live children (env worker processes), from /proc
+    (0 where /proc is missing): ``time.process_time()`` counts only this process."""
+    total = 0.0
+    try:
+        tick = os.sysconf("SC_CLK_TCK")
+        for task in os.listdir(f"/proc/{os.getpid()}/task"):
+            with open(f"/proc/{os.getpid()}/task/{task}/children") as fh:
+                for pid in fh.read().split():
+                    with open(f"/proc/{pid}/stat") as st:
+                        fields = st.read().rsplit(")", 1)[1].split()
+                    total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+    except OSError:
+        pass
+    return total
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="Hopper-v5")
@@ -152,7 +169,7 @@ def main() -> None:
         times.append(float(row["charts/time"]))
         marks.append(dict(inner))
         walls.append(time.perf_counter())
-        cpus.append(time.process_time())
+        cpus.append(time.process_time() + children_cpu_s())
 
     t0 = time.perf_counter()
     ptrain.train(cfg, callback=callback)

@@ -343,7 +343,10 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "*sim 8 envs gymnasium-sync*: the same with Gymnasium's own SyncVectorEnv (`env_backend='gymnasium-sync'`), "
         "the ceiling of the *gymnasium-sync* trainer. "
         "*sim 8 envs envpool*: the same with `env_backend='envpool'` (EnvPool's C++ Hopper-v5 behind proxrl's "
-        "same-step-autoreset adapter, docs/envpool.md); the *envpool* trainers' *× sim* is against it.",
+        "same-step-autoreset adapter, docs/envpool.md); the *envpool* trainers' *× sim* is against it. "
+        "*sim 8 envs 2 env processes*: `make_vec_env('Hopper-v5', 8, processes=2)`, 4 envs here and 4 in a "
+        "worker process (`proxrl.env_workers`, bit-identical); the *2 env processes* trainers' *× sim* is "
+        "against it.",
         "- **SB3 PPO**: stable-baselines3 `PPO('MlpPolicy')`, 1 env x n_steps=2048 (its default n_envs=1) "
         "or 8 envs x n_steps=256 (proxrl's default layout: one batched policy "
         "call per 8 env steps), DummyVecEnv + Monitor, "
@@ -353,7 +356,9 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         "- **proxrl**: `proxrl.train.train(TrainConfig(...))`, progress off, no run_dir (nothing written), "
         "defaults otherwise: 32 minibatches (64 samples at a 2048 batch), 10 epochs, obs + reward normalisation, "
         "LR annealing, XLA's default CPU threading. PC-PPO: the default constraint (entropy, squared, EMA anchor, "
-        "k=0.01), `fast` (Algorithm 2) or `exact` (Algorithm 1, inner loop up to 20 steps). Clock from the "
+        "k=0.01), `fast` (Algorithm 2) or `exact` (Algorithm 1, inner loop up to 20 steps); *2 env processes*: "
+        "`env_processes=2` (the envs stepped in this process and one worker, same outputs; the CPU columns "
+        "include the worker's CPU time, read from /proc). Clock from the "
         "training loop's start (`row['charts/time']`); *steady* leaves out iteration 1, which holds the XLA "
         "compilation; *incl. compile* counts it.",
         "- Both trainers do the same amount of gradient work per 2048 steps (320 minibatch steps of 64). "
