@@ -238,6 +238,22 @@ class _Worker:
         self._file.close()
 
 
+def _gather(workers: list[_Worker], here: Any, method: str) -> list[Any]:
+    """``[here(), w.<method>() for each worker]`` once every worker has been asked: every answer is read
+    (so none is left in a socket for the next call) before the first error is raised."""
+    out: list[Any] = []
+    errors: list[BaseException] = []
+    for fn in [here, *(getattr(w, method) for w in workers)]:
+        try:
+            out.append(fn())
+        except BaseException as e:  # noqa: BLE001 - raised below, after the other answers
+            errors.append(e)
+            out.append(None)
+    if errors:
+        raise errors[0]
+    return out
+
+
 class ProcessVectorEnv(gym.vector.VectorEnv):
     """``num_envs`` envs of a :data:`proxrl.fast_mujoco.TASKS` task in ``processes`` processes, this one
     included (module docstring); the outputs are those of ``MujocoVectorEnv(env_id, num_envs)``."""
@@ -286,8 +302,7 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
         for w in self.workers:
             w.send(pickle.dumps(("reset", (seeds[w.lo : w.hi], options))))
-        parts = [self.local.reset(seed=seeds[: self._n0], options=options)[0]]
-        parts += [w.reply() for w in self.workers]
+        parts = _gather(self.workers, lambda: self.local.reset(seed=seeds[: self._n0], options=options)[0], "reply")
         return np.concatenate(parts), {}
 
     def step(self, actions: np.ndarray):
@@ -297,9 +312,9 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         dtype = actions.dtype.str.encode()
         for w in self.workers:
             w.start_step(actions[w.lo : w.hi], dtype)
-        obs0, rew0, term0, trunc0, info0 = self.local.step(actions[: self._n0])
-        for w in self.workers:
-            w.finish_step()
+        (obs0, rew0, term0, trunc0, info0), *_ = _gather(
+            self.workers, lambda: self.local.step(actions[: self._n0]), "finish_step"
+        )
         vs = [w.v for w in self.workers]
         obs = np.concatenate([obs0, *(v["obs"] for v in vs)])
         reward = np.concatenate([rew0, *(v["reward"] for v in vs)])

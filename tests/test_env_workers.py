@@ -79,6 +79,25 @@ def test_an_error_in_a_worker_comes_back_with_its_traceback():
     envs.close()
 
 
+def test_a_failed_step_leaves_no_answer_behind():
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    envs.reset(seed=0)
+    a = np.zeros((4, 3), np.float32)
+    step = envs.local.step
+
+    def fail(actions):
+        raise FloatingPointError("the local half failed")
+
+    envs.local.step = fail
+    with pytest.raises(FloatingPointError, match="local half"):
+        envs.step(a)  # the worker stepped anyway; its answer must be read
+    envs.local.step = step
+    envs.step(a)
+    states = get_env_states(envs)  # a pickled reply: a stale step answer in the socket would break it
+    assert [s["elapsed_steps"] for s in states] == [1, 1, 2, 2]
+    envs.close()
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match=r"processes must be in \[2, num_envs=2\], got 3"):
         ProcessVectorEnv("Hopper-v5", 2, 3)
