@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -310,6 +311,8 @@ def _check_env_processes(cfg: TrainConfig) -> None:
             f"above 1 needs env_backend 'gymnasium' and one of {sorted(TASKS)} "
             f"(got env_backend '{cfg.env_backend}', env '{cfg.env}')",
         )
+    if os.name != "posix":
+        raise ConfigError("env_processes", cfg.env_processes, f"above 1 needs a POSIX system (this is {os.name})")
     n = cfg.num_envs * cfg.num_seeds
     if cfg.env_processes > n:
         raise ConfigError("env_processes", cfg.env_processes, f"must be at most num_envs * num_seeds = {n}")
