@@ -45,7 +45,7 @@ from proxrl.fast_mujoco import MujocoVectorEnv
 
 __all__ = ["ProcessVectorEnv", "EnvWorkerError"]
 
-# started as ``python -c _BOOT <package dir> <json args>``: import proxrl.fast_mujoco and this module
+# started as ``python -c _BOOT <package dir> <json fds>``: import proxrl.fast_mujoco and this module
 # without running proxrl/__init__ (which imports JAX)
 _BOOT = (
     "import sys, types; pkg = types.ModuleType('proxrl'); pkg.__path__ = [sys.argv[1]]; "
@@ -95,17 +95,19 @@ def _nbytes(layout: list[tuple[str, tuple[int, ...], str]]) -> int:
 
 
 def _worker_main(arg: str) -> None:
-    """A worker: build its MujocoVectorEnv, then serve steps and commands until told to close."""
-    spec = json.loads(arg)
+    """A worker: build its MujocoVectorEnv from the first message, then serve steps and commands until
+    told to close. ``arg``: JSON with the fds of its socket and of the shared buffer."""
+    fds = json.loads(arg)
     # Ctrl-C or a SIGTERM to the process group is the parent's to handle (it checkpoints, then closes us)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    conn = Connection(spec["sock_fd"])
+    conn = Connection(fds["sock_fd"])
     try:
-        env = MujocoVectorEnv(spec["env_id"], spec["num_envs"], **spec["kwargs"])
+        env_id, num_envs, kwargs = conn.recv()  # Gymnasium keyword arguments may be any Python objects
+        env = MujocoVectorEnv(env_id, num_envs, **kwargs)
         obs_dim, act_dim = env.single_observation_space.shape[0], env.single_action_space.shape[0]
-        layout = _layout(spec["num_envs"], obs_dim, act_dim)
-        with open(spec["buf_fd"], "r+b", buffering=0, closefd=False) as f:
+        layout = _layout(num_envs, obs_dim, act_dim)
+        with open(fds["buf_fd"], "r+b", buffering=0, closefd=False) as f:
             mem = mmap.mmap(f.fileno(), _nbytes(layout))
         v = _views(mem, layout)
     except BaseException:  # noqa: BLE001 - reported to the parent, which raises it
@@ -166,21 +168,16 @@ class _Worker:
         self._mem = mmap.mmap(self._file.fileno(), _nbytes(layout))
         self.v = _views(self._mem, layout)
         ours, theirs = socket.socketpair()
-        spec = {
-            "env_id": env_id,
-            "num_envs": hi - lo,
-            "kwargs": kwargs,
-            "sock_fd": theirs.fileno(),
-            "buf_fd": self._file.fileno(),
-        }
+        fds = {"sock_fd": theirs.fileno(), "buf_fd": self._file.fileno()}
         pkg = os.path.dirname(os.path.abspath(__file__))
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", _BOOT, pkg, json.dumps(spec)],
+            [sys.executable, "-c", _BOOT, pkg, json.dumps(fds)],
             pass_fds=(theirs.fileno(), self._file.fileno()),
             stdin=subprocess.DEVNULL,
         )
         theirs.close()
         self.conn = Connection(ours.detach())
+        self.conn.send((env_id, hi - lo, kwargs))
         self._closed = False
 
     def wait_ready(self) -> None:

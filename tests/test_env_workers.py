@@ -14,13 +14,14 @@ from proxrl.train import train
 from tests.test_fast_mujoco import _compare
 
 
-@pytest.mark.parametrize("env_id", ["Hopper-v5", "Ant-v5"])
-def test_three_processes_are_bit_identical_to_gymnasium(env_id):
-    # 5 envs in 3 processes: uneven slices (2 here, 1 and 2 in the workers)
-    def make(env_id, n, **kwargs):
-        return ProcessVectorEnv(env_id, n, 3, **kwargs)
+@pytest.mark.parametrize("env_id, kwargs", [("Hopper-v5", {"healthy_z_range": (0.9, float("inf"))}), ("Ant-v5", {})])
+def test_three_processes_are_bit_identical_to_gymnasium(env_id, kwargs):
+    # 5 envs in 3 processes: uneven slices (2 here, 1 and 2 in the workers); Gymnasium keyword
+    # arguments (a tuple here) reach the workers' envs unchanged
+    def make(env_id, n, **kw):
+        return ProcessVectorEnv(env_id, n, 3, **kw)
 
-    n_term, n_trunc = _compare(env_id, 300, n=5, scale=1.0, make=make, max_episode_steps=20)
+    n_term, n_trunc = _compare(env_id, 300, n=5, scale=1.0, make=make, max_episode_steps=20, **kwargs)
     assert n_trunc > 0
     if env_id == "Hopper-v5":
         assert n_term > 0
