@@ -125,6 +125,8 @@ _FIELDS = st.fixed_dictionaries(
         "statistic": st.sampled_from(["entropy", "mean_action", "entropi", "distribution", "value", ""]),
         "distance": st.sampled_from(["squared", "kl", "absolut", "huber", "inverse_huber"]),
         "anchor": st.sampled_from(["ema", "previous", "ema_statistic", "emma"]),
+        "env_processes": st.integers(-1, 12),
+        "env": st.sampled_from(["Hopper-v5", "Pendulum-v1"]),
     }
 )
 
@@ -133,8 +135,10 @@ _FIELDS = st.fixed_dictionaries(
 @given(_FIELDS)
 def test_any_config_either_validates_or_raises_a_config_error(v):
     cfg = TrainConfig(
+        env=v["env"],
         algo="pc-ppo",
         num_envs=v["num_envs"],
+        env_processes=v["env_processes"],
         total_steps=v["total_steps"],
         seed=v["seed"],
         ppo=PPOConfig(
