@@ -41,7 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from proxrl.fast_mujoco import MujocoVectorEnv
+from proxrl.fast_mujoco import MujocoVectorEnv, env_seeds
 
 __all__ = ["ProcessVectorEnv", "EnvWorkerError"]
 
@@ -291,12 +291,7 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Each env's own ``reset(seed=...)``; ``seed`` an int (env i gets seed + i) or one per env."""
-        if seed is None or isinstance(seed, int):
-            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"{len(seeds)} seeds for {self.num_envs} envs")
+        seeds = env_seeds(seed, self.num_envs)
         for w in self.workers:
             w.send(pickle.dumps(("reset", (seeds[w.lo : w.hi], options))))
         parts = _gather(self.workers, lambda: self.local.reset(seed=seeds[: self._n0], options=options)[0], "reply")

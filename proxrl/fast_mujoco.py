@@ -133,6 +133,16 @@ TASKS: dict[str, Task] = {
 }
 
 
+def env_seeds(seed: int | list[int] | None, num_envs: int) -> list[int | None]:
+    """One reset seed per env: ``seed + i`` for an int, ``None`` for all if ``None``, else the list."""
+    if seed is None or isinstance(seed, int):
+        return [None if seed is None else seed + i for i in range(num_envs)]
+    seeds = list(seed)
+    if len(seeds) != num_envs:
+        raise ValueError(f"{len(seeds)} seeds for {num_envs} envs")
+    return seeds
+
+
 def _time_limit(env: gym.Env) -> Any:
     while env is not None:
         if isinstance(env, gym.wrappers.TimeLimit):
@@ -175,10 +185,7 @@ class MujocoVectorEnv(gym.vector.VectorEnv):
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         """Each env's own ``reset(seed=...)``; ``seed`` an int (env i gets seed + i) or one per env."""
-        if seed is None or isinstance(seed, int):
-            seeds = [None if seed is None else seed + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
+        seeds = env_seeds(seed, self.num_envs)
         obs = [e.reset(seed=s, options=options)[0] for e, s in zip(self.envs, seeds, strict=True)]
         return np.stack(obs), {}
 
