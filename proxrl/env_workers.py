@@ -177,40 +177,50 @@ class _Worker:
         )
         theirs.close()
         self.conn = Connection(ours.detach())
-        self.conn.send((env_id, hi - lo, kwargs))
+        self._pending = 0  # requests sent whose answer has not been read yet
+        self.send(pickle.dumps((env_id, hi - lo, kwargs)))  # answered by "ready"
         self._closed = False
 
     def wait_ready(self) -> None:
         self.reply()
 
-    def reply(self) -> Any:
+    def _answer(self) -> bytes:
         try:
-            kind, value = self.conn.recv()
+            msg = _recv(self.conn)
         except (EOFError, OSError) as e:
             raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+        self._pending -= 1
+        return msg
+
+    def reply(self) -> Any:
+        kind, value = pickle.loads(self._answer())
         if kind == "error":
             raise EnvWorkerError(f"{self.name} failed:\n{value}")
         return value
 
     def send(self, msg: bytes) -> None:
+        """Send a request, after reading (and dropping) the answers of earlier requests nobody read,
+        e.g. of a step interrupted by an exception: every answer then belongs to its request."""
+        while self._pending > 0:
+            self._answer()
         try:
             self.conn.send_bytes(msg)
         except OSError as e:
             raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+        self._pending += 1
 
     def call(self, cmd: str, args: Any = None) -> Any:
         self.send(pickle.dumps((cmd, args)))
         return self.reply()
 
     def start_step(self, actions: np.ndarray, dtype: bytes) -> None:
+        while self._pending > 0:  # the worker may still read the buffer for an unread request
+            self._answer()
         self.v["actions"][...] = actions
         self.send(_STEP + dtype)
 
     def finish_step(self) -> None:
-        try:
-            msg = _recv(self.conn)
-        except (EOFError, OSError) as e:
-            raise EnvWorkerError(f"{self.name} exited (code {self.proc.poll()})") from e
+        msg = self._answer()
         if msg != b"k":
             kind, value = pickle.loads(msg)
             raise EnvWorkerError(f"{self.name} failed:\n{value}")

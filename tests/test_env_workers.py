@@ -99,6 +99,18 @@ def test_a_failed_step_leaves_no_answer_behind():
     envs.close()
 
 
+def test_an_abandoned_step_answer_is_dropped_before_the_next_request():
+    # e.g. a KeyboardInterrupt between sending a step and reading its answer
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    envs.reset(seed=0)
+    a = np.zeros((4, 3), np.float32)
+    envs.workers[0].start_step(a[2:], a.dtype.str.encode())  # never finished
+    out = envs.step(a)
+    assert out[0].shape == (4, 11)
+    assert [s["elapsed_steps"] for s in get_env_states(envs)] == [1, 1, 2, 2]
+    envs.close()
+
+
 def test_bad_arguments_are_named():
     with pytest.raises(ValueError, match=r"processes must be in \[2, num_envs=2\], got 3"):
         ProcessVectorEnv("Hopper-v5", 2, 3)
