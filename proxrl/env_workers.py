@@ -201,8 +201,7 @@ class _Worker:
     def send(self, msg: bytes) -> None:
         """Send a request, after reading (and dropping) the answers of earlier requests nobody read,
         e.g. of a step interrupted by an exception: every answer then belongs to its request."""
-        while self._pending > 0:
-            self._answer()
+        self._drain()
         try:
             self.conn.send_bytes(msg)
         except OSError as e:
@@ -213,9 +212,12 @@ class _Worker:
         self.send(pickle.dumps((cmd, args)))
         return self.reply()
 
-    def start_step(self, actions: np.ndarray, dtype: bytes) -> None:
-        while self._pending > 0:  # the worker may still read the buffer for an unread request
+    def _drain(self) -> None:
+        while self._pending > 0:
             self._answer()
+
+    def start_step(self, actions: np.ndarray, dtype: bytes) -> None:
+        self._drain()  # before writing the buffer: the worker may still read it for an unread request
         self.v["actions"][...] = actions
         self.send(_STEP + dtype)
 
