@@ -182,6 +182,9 @@ def _eval(args: EvalArgs) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
+    from proxrl._jax_setup import configure_jax
+
+    configure_jax()  # the command line is an entry point: it may set JAX's global options
     cmd = tyro.extras.subcommand_cli_from_dict(
         {
             "train": TrainConfig,

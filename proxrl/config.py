@@ -104,10 +104,10 @@ class ExactConfig:
     """Stop when the global L2 norm of the inner-loop change is below this."""
     step_size: float = 1.0
     """Inner-loop step (in the optimizer's preconditioned metric); 1.0 is a fixed-point iteration."""
+    fallback_steps: int = 100
+    """Cap on the L-BFGS steps that take over when a fixed-point step's residual grows (0: none)."""
 
 
-STATISTICS = ("entropy", "mean_action", "log_std", "std", "distribution", "value")
-DISTANCES = ("squared", "absolute", "huber", "inverse_huber", "kl")
 ANCHORS = ("ema", "previous", "ema_statistic")
 MAGNITUDES = ("constant", "exponential", "linear", "adaptive")
 UPDATES = ("fast", "exact")
@@ -269,6 +269,12 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
     _positive(f"{prefix}.exact.max_steps", c.exact.max_steps, integer=True)
     _positive(f"{prefix}.exact.tol", c.exact.tol)
     _in_range(f"{prefix}.exact.step_size", c.exact.step_size, 1e-6, 1.0)
+    if (
+        not isinstance(c.exact.fallback_steps, int)
+        or isinstance(c.exact.fallback_steps, bool)
+        or (c.exact.fallback_steps < 0)
+    ):
+        raise ConfigError(f"{prefix}.exact.fallback_steps", c.exact.fallback_steps, "must be an integer >= 0")
     follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
     if follows_params and c.update == "fast" and c.anchor_every == "step" and c.k > 0:
         warnings.warn(

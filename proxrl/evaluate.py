@@ -9,7 +9,8 @@ import gymnasium as gym
 import jax
 import numpy as np
 
-from proxrl.train import configure_jax, load_run
+from proxrl._jax_setup import configure_jax
+from proxrl.train import load_run
 
 __all__ = ["evaluate", "RenderUnavailable"]
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from proxrl import distributions as D
 from proxrl.config import PolicyConfig
+from proxrl.proximity.outputs import PolicyOutput
 
 __all__ = ["ActorCritic", "CategoricalActorCritic", "Params", "make_model"]
 
@@ -72,11 +73,6 @@ class ActorCritic:
     def from_config(cls, cfg: PolicyConfig, obs_dim: int, act_dim: int) -> ActorCritic:
         return cls(obs_dim, act_dim, tuple(cfg.hidden_sizes), cfg.activation, cfg.log_std_init, cfg.state_dependent_std)
 
-    @property
-    def has_log_std_param(self) -> bool:
-        """True when the log-std is a state-independent parameter ``params['actor']['params']['log_std']``."""
-        return not self.state_dependent_std
-
     def _actor(self) -> _Actor:
         return _Actor(self.hidden, self.act_dim, self.activation, self.log_std_init, self.state_dependent_std)
 
@@ -96,6 +92,11 @@ class ActorCritic:
         """V(obs), shape obs.shape[:-1]."""
         return self._critic().apply(params["critic"], obs)[..., 0]
 
+    def outputs(self, params: Params, obs: jax.Array) -> PolicyOutput:
+        """The policy's outputs for :mod:`proxrl.proximity`: mean, log-std (broadcast per state) and value."""
+        mu, log_std = self.dist(params, obs)
+        return PolicyOutput(mean=mu, log_std=log_std, value=self.value(params, obs))
+
     # the distribution interface shared with CategoricalActorCritic
     kind = "gaussian"
     action_dtype = np.float32
@@ -105,9 +106,6 @@ class ActorCritic:
 
     def entropy(self, dist: tuple[jax.Array, jax.Array]) -> jax.Array:
         return D.gaussian_entropy(dist[1])
-
-    def kl(self, p: tuple[jax.Array, jax.Array], q: tuple[jax.Array, jax.Array]) -> jax.Array:
-        return D.gaussian_kl(p[0], p[1], q[0], q[1])
 
     def noise(self, key: jax.Array, batch_shape: tuple[int, ...]) -> jax.Array:
         """eps ~ N(0, I) for :meth:`sample`."""
@@ -142,10 +140,6 @@ class CategoricalActorCritic(ActorCritic):
     kind = "categorical"
     action_dtype = np.int64
 
-    @property
-    def has_log_std_param(self) -> bool:
-        return False
-
     def _actor(self) -> _LogitsActor:  # type: ignore[override]
         return _LogitsActor(self.hidden, self.act_dim, self.activation)
 
@@ -155,8 +149,10 @@ class CategoricalActorCritic(ActorCritic):
     def entropy(self, dist: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
         return D.categorical_entropy(dist[0])
 
-    def kl(self, p: tuple[jax.Array], q: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
-        return D.categorical_kl(p[0], q[0])
+    def outputs(self, params: Params, obs: jax.Array) -> PolicyOutput:
+        """The policy's outputs for :mod:`proxrl.proximity`: logits and value."""
+        (logits,) = self.dist(params, obs)
+        return PolicyOutput(logits=logits, value=self.value(params, obs))
 
     def noise(self, key: jax.Array, batch_shape: tuple[int, ...]) -> jax.Array:
         """Gumbel(0, 1) noise for the Gumbel-max trick."""

@@ -13,7 +13,7 @@ that reproduces what :class:`proxrl.rollout.Collector` computes on the host:
 * episode bookkeeping: the raw return and length of every episode that finished.
 
 It builds the same time-major :class:`proxrl.onpolicy.Rollout` and hands it to the update that
-:func:`proxrl.onpolicy.make_update` builds from :func:`proxrl.train.build_learner`'s learner: the same
+:func:`proxrl.onpolicy.make_update` builds from :func:`proxrl.learner.build_learner`'s learner: the same
 model, losses, proximity terms, optimizer and schedules as the host loop, not a copy of them.
 ``iterations_per_call`` iterations (rollout + update each) run as one ``lax.scan`` in one compiled
 call; the host only times the calls and turns the stacked metrics into rows.
@@ -38,10 +38,10 @@ import numpy as np
 
 from proxrl.config import ConfigError, TrainConfig, validate
 from proxrl.envs import EnvError, Normalizer
+from proxrl.learner import build_learner
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner, Rollout, make_update
 from proxrl.rollout import ModelError
-from proxrl.train import build_learner
 
 __all__ = [
     "JaxNormalizer",
@@ -303,7 +303,7 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
         env = make(cfg.env)
     T, N = cfg.ppo.num_steps, cfg.num_envs
     model, ctx, learner = build_learner(cfg, env.obs_dim, env.act_dim)
-    update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda)
+    update = make_update(ctx, cfg.ppo.gamma, cfg.ppo.gae_lambda)
     norm = JaxNormalizer.from_config(cfg, env.obs_dim)
     reset, collect = make_rollout(env, model, norm, N)
     seed_key = jax.random.PRNGKey(cfg.seed)

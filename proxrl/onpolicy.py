@@ -15,23 +15,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from proxrl.algos.ppo import Batch
-from proxrl.proximity import advance_anchors, advance_magnitudes, proximity_penalty
+from proxrl.batch import Batch, Rollout
 from proxrl.updates import STEPS, StepContext
+from proxrl.updates.common import advance_anchors
 
 __all__ = ["Rollout", "Learner", "gae", "explained_variance", "make_update", "act", "act_seeds", "split_seeds"]
-
-
-class Rollout(NamedTuple):
-    """What the environment loop collects, time-major (T, N, ...)."""
-
-    obs: jax.Array  # normalised observations s_t
-    actions: jax.Array  # sampled (unclipped) actions a_t
-    rewards: jax.Array  # scaled rewards r_t
-    dones: jax.Array  # 1.0 where the episode ended at t (terminated or truncated)
-    truncated: jax.Array  # 1.0 where it ended by the time limit only
-    final_obs: jax.Array  # normalised true final observation where truncated, else 0
-    last_obs: jax.Array  # (N, obs_dim): s_T, to bootstrap the last step
 
 
 class Learner(NamedTuple):
@@ -77,13 +65,13 @@ def explained_variance(pred: jax.Array, target: jax.Array) -> jax.Array:
     return jnp.where(var == 0, jnp.nan, 1.0 - jnp.var(target - pred) / var)
 
 
-def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda: float, num_seeds: int = 1) -> Callable:
+def make_update(ctx: StepContext, gamma: float, gae_lambda: float, num_seeds: int = 1) -> Callable:
     """Build the jitted ``update(learner, rollout) -> (learner, metrics)`` of one iteration.
 
     With ``num_seeds > 1`` the learner is stacked per seed (leading axis), the rollout holds the
     seeds' env blocks side by side (T, num_seeds * E, ...), and the update is ``jax.vmap`` of the
     single-seed one: every seed is updated independently, in one call."""
-    step_fn = STEPS[ctx.constraints[0].cfg.update] if ctx.constraints else STEPS["fast"]
+    step_fn = STEPS[ctx.update] if ctx.constraints.constraints else STEPS["fast"]
     model = ctx.model
 
     def prepare(params: Any, r: Rollout) -> Batch:
@@ -117,12 +105,13 @@ def make_update(ctx: StepContext, num_iterations: int, gamma: float, gae_lambda:
         carry = (learner.params, learner.opt_state, learner.constraints)
         (params, opt_state, cstates), metrics = jax.lax.scan(epoch, carry, jax.random.split(ek, ctx.num_epochs))
         metrics = jax.tree.map(jnp.mean, metrics)
-        if ctx.constraints:
+        cons = ctx.constraints
+        if cons.constraints:
             # per-iteration anchors (and the statistic EMA) see the first minibatch's states
-            _, _, stats = proximity_penalty(ctx.constraints, cstates, model, params, batch.obs[:mb])
-            cstates = advance_anchors(ctx.constraints, cstates, params, stats, "iteration")
-            dists = [metrics[f"proximity/{c.name}/distance"] for c in ctx.constraints]
-            cstates = advance_magnitudes(ctx.constraints, cstates, learner.iteration, num_iterations, dists)
+            _, auxes = cons.penalty(cstates, params, ctx.policy_fn, batch.obs[:mb])
+            cstates = advance_anchors(ctx, cstates, params, auxes, "iteration")
+            dists = [metrics[f"proximity/{c.name}/distance"] for c in cons.constraints]
+            cstates = cons.update_magnitude(cstates, dists)  # k moves once per iteration
         metrics["losses/explained_variance"] = explained_variance(batch.values, batch.returns)
         metrics["charts/learning_rate"] = ctx.schedule(opt_state[2].count - 1)
         new = Learner(params, opt_state, cstates, key, learner.iteration + 1)

@@ -12,8 +12,10 @@ import io
 import json
 import math
 import signal
+import sys
 import threading
 import time
+import types
 import warnings
 from collections import deque
 from collections.abc import Callable
@@ -27,7 +29,6 @@ import numpy as np
 
 from proxrl import __version__
 from proxrl._jax_setup import configure_jax
-from proxrl.algos import algorithm
 from proxrl.checkpoint import (
     CheckpointError,
     atomic_write_bytes,
@@ -38,13 +39,11 @@ from proxrl.checkpoint import (
 )
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import Normalizer, make_vec_env
+from proxrl.learner import build_learner
 from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
-from proxrl.proximity import build_constraints, init_constraint_states
 from proxrl.rollout import Collector, ModelError
-from proxrl.updates import StepContext, make_optimizer
-from proxrl.updates.common import learning_rate_schedule
 
 __all__ = [
     "train",
@@ -76,32 +75,6 @@ class Result:
     @property
     def params(self) -> Any:
         return self.learner.params
-
-
-def build_learner(
-    cfg: TrainConfig, obs_dim: int, act_dim: int, model: ActorCritic | None = None
-) -> tuple[ActorCritic, StepContext, Learner]:
-    """Model, step context (loss, optimizer, constraints) and the initial learner state for ``cfg``.
-
-    ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
-    model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
-    constraints = build_constraints(cfg.constraints(), model)
-    epochs, minibatches = cfg.schedule
-    schedule = learning_rate_schedule(cfg.ppo, epochs * minibatches, cfg.num_iterations)
-    tx = make_optimizer(cfg.ppo, schedule)
-    ppo_cfg, loss = cfg.ppo, algorithm(cfg.algo).loss
-
-    def loss_fn(params: Any, batch: Any) -> Any:
-        return loss(model, params, batch, ppo_cfg)
-
-    ctx = StepContext(model, loss_fn, tx, cfg.ppo, schedule, constraints, cfg.nonfinite, epochs, minibatches)
-    key = jax.random.PRNGKey(cfg.seed)
-    k_init, k_learner = jax.random.split(key)
-    params = model.init(k_init)
-    dummy_obs = jnp.zeros((cfg.minibatch_size, obs_dim), jnp.float32)
-    cstates = init_constraint_states(constraints, model, params, dummy_obs)
-    learner = Learner(params, tx.init(params), cstates, k_learner, jnp.zeros((), jnp.int32))
-    return model, ctx, learner
 
 
 def _versions() -> dict[str, str]:
@@ -245,7 +218,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     built = [build_learner(m, model.obs_dim, model.act_dim, model) for m in members]
     ctx = built[0][1]
     learner = _stack([b[2] for b in built])
-    update = make_update(ctx, cfg.num_iterations, cfg.ppo.gamma, cfg.ppo.gae_lambda, S)
+    update = make_update(ctx, cfg.ppo.gamma, cfg.ppo.gae_lambda, S)
     normalizers = [_normalizer(m, model.obs_dim) for m in members]
     policy = None if S == 1 else (lambda params, obs, noise: act_seeds(model, S, params, obs, noise))
     collector = Collector(envs, model, normalizers, cfg.ppo.num_steps, policy)
@@ -451,3 +424,13 @@ def _normalizer(cfg: TrainConfig, obs_dim: int) -> Normalizer:
     return Normalizer(
         obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
     )
+
+
+class _CallableModule(types.ModuleType):
+    """``proxrl.train`` is this module, and calling it is :func:`train`: ``proxrl.train(cfg)``."""
+
+    def __call__(self, cfg: TrainConfig, *args: Any, **kwargs: Any) -> Result:
+        return train(cfg, *args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -3,7 +3,7 @@
 Each case (PPO, PC-PPO fast and exact, SGD and RMSprop, several constraints with every anchor and
 magnitude, A2C, a Categorical policy, a state-dependent std with an entropy bonus, two seeds in one
 process, resume) must give the same parameter bytes and the same metric values as
-``tests/golden/golden.json``. Regenerate it only for a change meant to alter the numbers:
+``tests/golden/golden.json`` (metrics added later may appear beside them). Regenerate it only for a change meant to alter the numbers:
 ``python -m tests.golden.cases --record`` (and say so in the CHANGELOG).
 """
 
@@ -24,7 +24,8 @@ def test_golden_run_is_bit_identical(name):
     for seed, (g, w) in enumerate(zip(got["metrics"], want["metrics"], strict=True)):
         assert len(g) == len(w)
         for i, (gr, wr) in enumerate(zip(g, w, strict=True)):
-            diff = {k: (gr.get(k), wr.get(k)) for k in set(gr) | set(wr) if gr.get(k) != wr.get(k)}
+            # every recorded metric is reproduced; metrics added since (e.g. the exact update's residual) may appear
+            diff = {k: (gr.get(k), v) for k, v in wr.items() if gr.get(k) != v}
             assert not diff, f"{name} seed {seed} iteration {i + 1}: {diff}"
 
 

@@ -1,7 +1,7 @@
-"""Algorithms as a loss and an update schedule; the on-policy loop is shared.
+"""Algorithms as a loss; the on-policy loop (:mod:`proxrl.onpolicy`) is shared.
 
-``loss(model, params, batch, cfg) -> (loss, metrics)``; ``schedule(cfg) -> (epochs, minibatches)``
-per rollout. ``pc-<name>`` is the algorithm with the proximity constraint(s).
+``loss(model, params, batch, cfg) -> (loss, metrics)``. ``pc-<name>`` is the algorithm with the
+proximity constraint(s), added by the update (:mod:`proxrl.updates`) through :mod:`proxrl.proximity`.
 """
 
 from __future__ import annotations
@@ -11,24 +11,19 @@ from dataclasses import dataclass
 
 from proxrl.algos.a2c import a2c_loss
 from proxrl.algos.ppo import ppo_loss
-from proxrl.config import PPOConfig
 
 __all__ = ["Algorithm", "ALGORITHMS", "algorithm"]
 
 
 @dataclass(frozen=True)
 class Algorithm:
-    """An on-policy algorithm: its loss and how many epochs x minibatches it takes per rollout."""
+    """An on-policy algorithm: its name and its loss."""
 
     name: str
     loss: Callable
-    schedule: Callable[[PPOConfig], tuple[int, int]]
 
 
-ALGORITHMS = {
-    "ppo": Algorithm("ppo", ppo_loss, lambda c: (c.num_epochs, c.num_minibatches)),
-    "a2c": Algorithm("a2c", a2c_loss, lambda c: (1, 1)),
-}
+ALGORITHMS = {"ppo": Algorithm("ppo", ppo_loss), "a2c": Algorithm("a2c", a2c_loss)}
 
 
 def algorithm(algo: str) -> Algorithm:

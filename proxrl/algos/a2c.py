@@ -7,7 +7,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from proxrl.algos.ppo import Batch, value_loss
+from proxrl.algos.ppo import value_loss
+from proxrl.batch import Batch
 from proxrl.config import PPOConfig
 
 __all__ = ["a2c_loss"]
@@ -16,7 +17,7 @@ __all__ = ["a2c_loss"]
 def a2c_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
     """loss = -mean(A * log pi(a|s)) + vf_coef * 1/2 mean (V - R)^2 - ent_coef * H.
 
-    One full-batch step per rollout (the schedule in :data:`proxrl.algos.ALGORITHMS`), so the
+    One full-batch step per rollout (``TrainConfig.schedule``), so the
     behaviour policy is the current one; approx_kl is logged for comparison with PPO.
     """
     dist = model.dist(params, batch.obs)

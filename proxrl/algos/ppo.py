@@ -2,25 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 
+from proxrl.batch import Batch
 from proxrl.config import PPOConfig
 
-__all__ = ["Batch", "ppo_loss", "clipped_surrogate", "value_loss"]
-
-
-class Batch(NamedTuple):
-    """A (mini)batch of transitions; every field has the batch dimension first."""
-
-    obs: jax.Array
-    actions: jax.Array
-    logp: jax.Array
-    values: jax.Array
-    advantages: jax.Array
-    returns: jax.Array
+__all__ = ["ppo_loss", "clipped_surrogate", "value_loss"]
 
 
 def clipped_surrogate(ratio: jax.Array, adv: jax.Array, clip: float) -> jax.Array:

@@ -1,63 +1,114 @@
-"""Anchors theta~: state with ``init`` and ``update``, never a trained parameter.
+"""Anchors theta~: ``init``/``update`` pairs with one small state each, never a trained parameter.
 
-* ``previous``: theta~ = the latest iterate (the point gradient ascent linearises around).
-* ``ema``: theta~ <- decay * theta~ + (1 - decay) * theta (decay 0 equals ``previous``).
-* ``ema_statistic``: the anchor is a zero-debiased EMA of the statistic itself,
+* :func:`ema`: theta~ <- decay * theta~ + (1 - decay) * theta (decay 0 equals :func:`previous`).
+* :func:`previous`: theta~ = the latest iterate (the point gradient ascent linearises around).
+* :func:`ema_statistic`: the anchor is a zero-debiased EMA of the statistic itself,
   m <- decay * m + (1 - decay) * f(theta), f~ = m / (1 - decay^n) (what proximity VI did).
 
-The anchor value used in the penalty is always wrapped in ``stop_gradient``.
+An :class:`Anchor` has three pure functions:
+
+* ``init(params, stat) -> state`` (``stat``: the statistic at ``params``, for its shape),
+* ``update(state, params, stat) -> state`` after an optimizer step (``params``: the new parameters;
+  ``stat``: the statistic the penalty just saw),
+* ``statistic(state, stat_at, current) -> f(theta~)``: the anchor's statistic, wrapped in
+  ``stop_gradient``; ``stat_at(params)`` evaluates the statistic at other parameters and ``current``
+  is f(theta).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["AnchorState", "anchor_init", "anchor_update", "debiased_statistic"]
+__all__ = ["Anchor", "ParamsAnchorState", "StatisticEmaState", "ema", "previous", "ema_statistic"]
 
 
-class AnchorState(NamedTuple):
-    """``params``: anchor parameters (``previous``/``ema``) or ``None``; ``stat``: biased EMA of f
-    (``ema_statistic``) or ``None``; ``count``: number of updates so far."""
+class Anchor(NamedTuple):
+    """An anchor as three pure functions (see the module docstring); ``tracks_params`` is False for
+    :func:`ema_statistic`, whose state is a statistic, not parameters."""
+
+    init: Callable[[Any, Any], Any]
+    update: Callable[[Any, Any, Any], Any]
+    statistic: Callable[[Any, Callable[[Any], Any], Any], Any]
+    name: str
+    tracks_params: bool = True
+
+
+class ParamsAnchorState(NamedTuple):
+    """The anchor parameters theta~ (:func:`ema`, :func:`previous`)."""
 
     params: Any
-    stat: Any
+
+
+class StatisticEmaState(NamedTuple):
+    """The biased EMA m of the statistic and the number of updates n (:func:`ema_statistic`)."""
+
+    mean: Any
     count: jax.Array
 
 
-def anchor_init(kind: str, params: Any, stat: Any) -> AnchorState:
-    """theta~_0 = theta_0 (parameter anchors) or m_0 = 0 (statistic EMA)."""
-    count = jnp.zeros((), jnp.int32)
-    if kind == "ema_statistic":
-        return AnchorState(None, jax.tree.map(jnp.zeros_like, stat), count)
-    return AnchorState(jax.tree.map(jnp.array, params), None, count)
+def _params_init(params: Any, stat: Any) -> ParamsAnchorState:
+    """theta~_0 = theta_0."""
+    del stat
+    return ParamsAnchorState(jax.tree.map(jnp.array, params))
 
 
-def anchor_update(kind: str, decay: float, state: AnchorState, params: Any, stat: Any) -> AnchorState:
-    """One anchor update after a gradient step, with the new ``params`` and the statistic ``stat``."""
-    count = state.count + 1
-    params = jax.lax.stop_gradient(params)
-    if kind == "previous":
-        return AnchorState(params, None, count)
-    if kind == "ema":
-        new = jax.tree.map(lambda a, p: decay * a + (1.0 - decay) * p, state.params, params)
-        return AnchorState(new, None, count)
-    if kind == "ema_statistic":
+def _params_statistic(state: ParamsAnchorState, stat_at: Callable[[Any], Any], current: Any) -> Any:
+    """f(theta~) = stop_gradient(f(stop_gradient(theta~)))."""
+    del current
+    return jax.lax.stop_gradient(stat_at(jax.lax.stop_gradient(state.params)))
+
+
+def ema(decay: float) -> Anchor:
+    """theta~ <- decay * theta~ + (1 - decay) * theta, decay in [0, 1)."""
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"anchors.ema: decay={decay!r} must be in [0, 1)")
+
+    def update(state: ParamsAnchorState, params: Any, stat: Any) -> ParamsAnchorState:
+        del stat
+        params = jax.lax.stop_gradient(params)
+        return ParamsAnchorState(jax.tree.map(lambda a, p: decay * a + (1.0 - decay) * p, state.params, params))
+
+    return Anchor(_params_init, update, _params_statistic, "ema")
+
+
+def previous() -> Anchor:
+    """theta~ = theta after each update (the previous iterate for the next penalty)."""
+
+    def update(state: ParamsAnchorState, params: Any, stat: Any) -> ParamsAnchorState:
+        del state, stat
+        return ParamsAnchorState(jax.lax.stop_gradient(params))
+
+    return Anchor(_params_init, update, _params_statistic, "previous")
+
+
+def ema_statistic(decay: float) -> Anchor:
+    """m <- decay * m + (1 - decay) * f(theta), m_0 = 0; f~ = m / (1 - decay^n), and f~ = f(theta) while n = 0."""
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"anchors.ema_statistic: decay={decay!r} must be in [0, 1)")
+
+    def init(params: Any, stat: Any) -> StatisticEmaState:
+        del params
+        return StatisticEmaState(jax.tree.map(jnp.zeros_like, stat), jnp.zeros((), jnp.int32))
+
+    def update(state: StatisticEmaState, params: Any, stat: Any) -> StatisticEmaState:
+        del params
         stat = jax.lax.stop_gradient(stat)
-        new = jax.tree.map(lambda m, s: decay * m + (1.0 - decay) * s, state.stat, stat)
-        return AnchorState(None, new, count)
-    raise ValueError(f"unknown anchor {kind!r}")
+        mean = jax.tree.map(lambda m, s: decay * m + (1.0 - decay) * s, state.mean, stat)
+        return StatisticEmaState(mean, state.count + 1)
 
+    def statistic(state: StatisticEmaState, stat_at: Callable[[Any], Any], current: Any) -> Any:
+        del stat_at
+        n = state.count.astype(jnp.float32)
+        scale = 1.0 - jnp.asarray(decay, jnp.float32) ** n
+        value = jax.tree.map(
+            lambda m, c: jnp.where(state.count > 0, m / jnp.where(state.count > 0, scale, 1.0), c),
+            state.mean,
+            current,
+        )
+        return jax.lax.stop_gradient(value)
 
-def debiased_statistic(decay: float, state: AnchorState, current: Any) -> Any:
-    """f~ = m / (1 - decay^n); before any update (n = 0) the current statistic itself."""
-    n = state.count.astype(jnp.float32)
-    scale = 1.0 - jnp.asarray(decay, jnp.float32) ** n
-    value = jax.tree.map(
-        lambda m, c: jnp.where(state.count > 0, m / jnp.where(state.count > 0, scale, 1.0), c),
-        state.stat,
-        current,
-    )
-    return jax.lax.stop_gradient(value)
+    return Anchor(init, update, statistic, "ema_statistic", tracks_params=False)

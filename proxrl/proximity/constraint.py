@@ -1,8 +1,18 @@
-"""A proximity constraint k * d(f(theta~), f(theta)) and the sum of several.
+"""A proximity constraint k * d(sg f(theta~), f(theta)), and the sum of several.
 
-This is where the proximity term enters the loss: :func:`proximity_penalty` returns
-``sum_i k_i * d_i(stop_gradient(f_i(theta~_i)), f_i(theta))``, which the fast update adds to the
-algorithm's loss (Algorithm 2) and the exact update minimises in its inner loop (Algorithm 1).
+This is where the proximity term is made: :meth:`Constraint.penalty` returns
+``k * d(stop_gradient(f(theta~)), f(policy_fn(theta, *inputs)))``. The fast update (Algorithm 2)
+adds it to the algorithm's loss; the exact update (Algorithm 1, :func:`proxrl.proximity.exact`)
+minimises it in its inner loop. A constraint is built from its four parts::
+
+    con = constraint(statistics.entropy, distances.squared, anchors.ema(0.99), k=0.01)
+    state = con.init(params, policy_fn, obs)
+    pen, aux = con.penalty(state, params, policy_fn, obs)     # inside the loss
+    state = con.update(state, new_params, aux)                # after the optimizer step
+
+``update`` moves the anchor and then k; :meth:`Constraint.update_anchor` and
+:meth:`Constraint.update_magnitude` do one each, for loops that move them at different times.
+:func:`combine` sums several constraints behind the same interface.
 """
 
 from __future__ import annotations
@@ -14,163 +24,193 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from proxrl.config import ConfigError, ConstraintConfig, validate_constraint
-from proxrl.proximity import distances, statistics
-from proxrl.proximity.anchors import AnchorState, anchor_init, anchor_update, debiased_statistic
-from proxrl.proximity.magnitudes import magnitude_update
+from proxrl.proximity import distances as _distances
+from proxrl.proximity import statistics as _statistics
+from proxrl.proximity.anchors import Anchor
+from proxrl.proximity.magnitudes import Magnitude, as_magnitude
+from proxrl.proximity.outputs import PolicyOutput
 
-__all__ = [
-    "Constraint",
-    "ConstraintState",
-    "build_constraints",
-    "init_constraint_states",
-    "proximity_penalty",
-    "advance_anchors",
-    "advance_magnitudes",
-]
+__all__ = ["Constraint", "ConstraintSet", "ConstraintState", "ConstraintAux", "constraint", "combine", "tree_mean"]
 
-
-@dataclass(frozen=True)
-class Constraint:
-    """Static description of one constraint (hashable, closed over by jit)."""
-
-    name: str
-    statistic: statistics.Statistic
-    distance: Callable[[Any, Any], jax.Array]
-    cfg: ConstraintConfig
-
-    def __hash__(self) -> int:
-        return hash(self.name)
+PolicyFn = Callable[..., PolicyOutput]
 
 
 class ConstraintState(NamedTuple):
-    """Dynamic state of one constraint: its anchor and its current magnitude k."""
+    """A constraint's state: its anchor's and its magnitude's."""
 
-    anchor: AnchorState
+    anchor: Any
+    magnitude: Any
+
+    @property
+    def k(self) -> jax.Array:
+        """The current magnitude k."""
+        return self.magnitude.k
+
+
+class ConstraintAux(NamedTuple):
+    """What :meth:`Constraint.penalty` saw: f(theta), f(theta~), d, k * d and k."""
+
+    statistic: Any
+    anchor_statistic: Any
+    distance: jax.Array
+    penalty: jax.Array
     k: jax.Array
 
 
-def build_constraints(configs: Sequence[ConstraintConfig], model: Any) -> tuple[Constraint, ...]:
-    """Validate ``configs`` against ``model`` and build the constraints; names are the statistics'.
-
-    A constraint whose k is 0 for ever (k = 0 and any schedule but a linear one to k_final > 0)
-    is inactive and left out (so that k = 0 is
-    the plain algorithm bit for bit: even an unused penalty changes how XLA compiles the update).
-    """
-    out = []
-    seen: dict[str, int] = {}
-    for i, c in enumerate(configs):
-        prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
-        validate_constraint(c, prefix)
-        stat = statistics.REGISTRY[c.statistic]
-        if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
-            raise ConfigError(
-                f"{prefix}.statistic",
-                c.statistic,
-                f"is defined only for Gaussian policies; this policy is {model.kind} "
-                "(use entropy, distribution or value)",
-            )
-        if c.k == 0 and (c.magnitude != "linear" or c.k_final == 0):
-            continue  # k stays 0 for ever: the constraint is inactive
-        n = seen.get(c.statistic, 0)
-        seen[c.statistic] = n + 1
-        name = c.statistic if n == 0 else f"{c.statistic}_{n}"
-        out.append(Constraint(name, stat, distances.make_distance(c.distance, delta=c.huber_delta), c))
-    return tuple(out)
-
-
-def init_constraint_states(
-    constraints: Sequence[Constraint], model: Any, params: Any, obs: jax.Array
-) -> tuple[ConstraintState, ...]:
-    """Anchors start at theta_0 (or an empty statistic EMA); k starts at its configured value."""
-    states = []
-    for c in constraints:
-        stat = c.statistic(model, params, obs)
-        states.append(ConstraintState(anchor_init(c.cfg.anchor, params, stat), jnp.asarray(c.cfg.k, jnp.float32)))
-    return tuple(states)
-
-
-def _anchor_statistic(c: Constraint, state: ConstraintState, model: Any, obs: jax.Array, current: Any) -> Any:
-    """f(theta~), with no gradient to the anchor."""
-    if c.cfg.anchor == "ema_statistic":
-        return debiased_statistic(c.cfg.decay, state.anchor, current)
-    return jax.lax.stop_gradient(c.statistic(model, jax.lax.stop_gradient(state.anchor.params), obs))
-
-
-def _mean(x: Any) -> jax.Array:
+def tree_mean(x: Any) -> jax.Array:
+    """The mean over leaves of each leaf's mean (a scalar summary of a statistic for logging)."""
     leaves = jax.tree.leaves(x)
     return jnp.mean(jnp.stack([jnp.mean(v) for v in leaves]))
 
 
-def proximity_penalty(
-    constraints: Sequence[Constraint],
-    states: Sequence[ConstraintState],
-    model: Any,
-    params: Any,
-    obs: jax.Array,
-) -> tuple[jax.Array, dict[str, jax.Array], tuple[Any, ...]]:
-    """sum_i k_i * d_i(f_i(theta~_i), f_i(theta)) at the minibatch ``obs``.
+def _statistic_fn(statistic: Callable | str) -> Callable[[PolicyOutput], Any]:
+    return _statistics.get(statistic) if isinstance(statistic, str) else statistic
 
-    Returns the penalty, per-constraint metrics (statistic, anchor, distance, penalty, k) and the
-    current statistics (for the statistic-EMA anchor).
+
+def _distance_fn(distance: Callable | str) -> Callable[[Any, Any], jax.Array]:
+    return _distances.get(distance) if isinstance(distance, str) else distance
+
+
+def _default_name(statistic: Callable) -> str:
+    return getattr(statistic, "name", None) or getattr(statistic, "__name__", "constraint")
+
+
+@dataclass(frozen=True, eq=False)
+class Constraint:
+    """One proximity constraint: statistic f, distance d, anchor theta~ and magnitude k (static, hashable).
+
+    Build it with :func:`constraint`. Its methods are pure functions of their arguments.
     """
-    total = jnp.zeros((), jnp.float32)
-    metrics: dict[str, jax.Array] = {}
-    stats = []
-    for c, s in zip(constraints, states, strict=True):
-        f = c.statistic(model, params, obs)
-        f_anchor = _anchor_statistic(c, s, model, obs, f)
-        d = c.distance(f_anchor, f)
-        pen = jax.lax.stop_gradient(s.k) * d
-        total = total + pen
-        stats.append(f)
-        p = f"proximity/{c.name}"
-        metrics |= {
-            f"{p}/statistic": _mean(f),
-            f"{p}/anchor": _mean(f_anchor),
-            f"{p}/distance": d,
-            f"{p}/penalty": pen,
-            f"{p}/k": s.k,
+
+    statistic: Callable[[PolicyOutput], Any]
+    distance: Callable[[Any, Any], jax.Array]
+    anchor: Anchor
+    magnitude: Magnitude
+    name: str
+
+    def init(self, params: Any, policy_fn: PolicyFn, *inputs: Any) -> ConstraintState:
+        """The anchor starts at theta_0 (or an empty statistic EMA); k at its first value."""
+        stat = self.statistic(policy_fn(params, *inputs))
+        return ConstraintState(self.anchor.init(params, stat), self.magnitude.init())
+
+    def penalty(
+        self, state: ConstraintState, params: Any, policy_fn: PolicyFn, *inputs: Any
+    ) -> tuple[jax.Array, ConstraintAux]:
+        """k * d(stop_gradient(f(theta~)), f(theta)), f evaluated on ``policy_fn(params, *inputs)``.
+
+        No gradient reaches the anchor or k. Returns the penalty and a :class:`ConstraintAux`.
+        """
+        f = self.statistic(policy_fn(params, *inputs))
+        f_anchor = self.anchor.statistic(state.anchor, lambda p: self.statistic(policy_fn(p, *inputs)), f)
+        d = self.distance(f_anchor, f)
+        k = jax.lax.stop_gradient(state.magnitude.k)
+        pen = k * d
+        return pen, ConstraintAux(f, f_anchor, d, pen, state.magnitude.k)
+
+    def update_anchor(self, state: ConstraintState, params: Any, aux: ConstraintAux) -> ConstraintState:
+        """Move the anchor to the new ``params`` (or fold ``aux.statistic`` into the statistic EMA)."""
+        return state._replace(anchor=self.anchor.update(state.anchor, params, aux.statistic))
+
+    def update_magnitude(self, state: ConstraintState, distance: jax.Array) -> ConstraintState:
+        """Advance k given the mean distance since its last update."""
+        return state._replace(magnitude=self.magnitude.update(state.magnitude, distance))
+
+    def update(self, state: ConstraintState, params: Any, aux: ConstraintAux) -> ConstraintState:
+        """:meth:`update_anchor` with ``params``, then :meth:`update_magnitude` with ``aux.distance``."""
+        return self.update_magnitude(self.update_anchor(state, params, aux), aux.distance)
+
+    def metrics(self, aux: ConstraintAux, prefix: str = "proximity") -> dict[str, jax.Array]:
+        """``{prefix}/{name}/statistic|anchor|distance|penalty|k`` (statistics averaged to scalars)."""
+        p = f"{prefix}/{self.name}"
+        return {
+            f"{p}/statistic": tree_mean(aux.statistic),
+            f"{p}/anchor": tree_mean(aux.anchor_statistic),
+            f"{p}/distance": aux.distance,
+            f"{p}/penalty": aux.penalty,
+            f"{p}/k": aux.k,
         }
-    return total, metrics, tuple(stats)
 
 
-def advance_anchors(
-    constraints: Sequence[Constraint],
-    states: Sequence[ConstraintState],
-    params: Any,
-    stats: Sequence[Any],
-    when: str,
-) -> tuple[ConstraintState, ...]:
-    """Update the anchors whose ``anchor_every`` equals ``when`` ('step' or 'iteration')."""
-    out = []
-    for c, s, f in zip(constraints, states, stats, strict=True):
-        if c.cfg.anchor_every == when:
-            s = s._replace(anchor=anchor_update(c.cfg.anchor, c.cfg.decay, s.anchor, params, f))
-        out.append(s)
-    return tuple(out)
+def constraint(
+    statistic: Callable[[PolicyOutput], Any] | str,
+    distance: Callable[[Any, Any], jax.Array] | str,
+    anchor: Anchor,
+    k: float | Callable[[jax.Array], Any] | Magnitude = 0.01,
+    name: str | None = None,
+) -> Constraint:
+    """The constraint k * d(f(theta~), f(theta)).
 
-
-def advance_magnitudes(
-    constraints: Sequence[Constraint],
-    states: Sequence[ConstraintState],
-    iteration: jax.Array,
-    num_iterations: int,
-    mean_distances: Sequence[jax.Array],
-) -> tuple[ConstraintState, ...]:
-    """Per-iteration update of each k (see :mod:`proxrl.proximity.magnitudes`)."""
-    out = []
-    for c, s, d in zip(constraints, states, mean_distances, strict=True):
-        k = magnitude_update(
-            c.cfg.magnitude,
-            s.k,
-            k0=c.cfg.k,
-            iteration=iteration,
-            num_iterations=num_iterations,
-            k_decay=c.cfg.k_decay,
-            k_final=c.cfg.k_final,
-            target=c.cfg.target,
-            distance=d,
+    Args:
+        statistic: f, a function of a :class:`PolicyOutput` (or a registered name, e.g. ``"entropy"``).
+        distance: d(a, b), a pure function (or a registered name, e.g. ``"squared"``).
+        anchor: an :class:`~proxrl.proximity.anchors.Anchor` (``anchors.ema(0.99)``, ``anchors.previous()``, ...).
+        k: a float, an ``optax.Schedule`` or a :class:`~proxrl.proximity.magnitudes.Magnitude`.
+        name: the name in metric keys (default: the statistic's).
+    """
+    stat = _statistic_fn(statistic)
+    if not isinstance(anchor, Anchor):
+        raise TypeError(
+            f"anchor={anchor!r}: pass proxrl.proximity.anchors.ema(decay), previous() or ema_statistic(decay)"
         )
-        out.append(s._replace(k=k))
-    return tuple(out)
+    return Constraint(stat, _distance_fn(distance), anchor, as_magnitude(k), name or _default_name(stat))
+
+
+@dataclass(frozen=True, eq=False)
+class ConstraintSet:
+    """Several constraints summed, behind :class:`Constraint`'s interface (state and aux are tuples)."""
+
+    constraints: tuple[Constraint, ...]
+
+    def init(self, params: Any, policy_fn: PolicyFn, *inputs: Any) -> tuple[ConstraintState, ...]:
+        """Each constraint's :meth:`Constraint.init`."""
+        return tuple(c.init(params, policy_fn, *inputs) for c in self.constraints)
+
+    def penalty(
+        self, state: Sequence[ConstraintState], params: Any, policy_fn: PolicyFn, *inputs: Any
+    ) -> tuple[jax.Array, tuple[ConstraintAux, ...]]:
+        """sum_i k_i * d_i(sg f_i(theta~_i), f_i(theta)) and each constraint's aux."""
+        total = jnp.zeros((), jnp.float32)
+        auxes = []
+        for c, s in zip(self.constraints, state, strict=True):
+            pen, aux = c.penalty(s, params, policy_fn, *inputs)
+            total = total + pen
+            auxes.append(aux)
+        return total, tuple(auxes)
+
+    def update_anchor(
+        self, state: Sequence[ConstraintState], params: Any, aux: Sequence[ConstraintAux]
+    ) -> tuple[ConstraintState, ...]:
+        """Each constraint's :meth:`Constraint.update_anchor`."""
+        return tuple(c.update_anchor(s, params, a) for c, s, a in zip(self.constraints, state, aux, strict=True))
+
+    def update_magnitude(
+        self, state: Sequence[ConstraintState], distances: Sequence[jax.Array]
+    ) -> tuple[ConstraintState, ...]:
+        """Each constraint's :meth:`Constraint.update_magnitude` with its own mean distance."""
+        return tuple(c.update_magnitude(s, d) for c, s, d in zip(self.constraints, state, distances, strict=True))
+
+    def update(
+        self, state: Sequence[ConstraintState], params: Any, aux: Sequence[ConstraintAux]
+    ) -> tuple[ConstraintState, ...]:
+        """Each constraint's :meth:`Constraint.update`."""
+        return tuple(c.update(s, params, a) for c, s, a in zip(self.constraints, state, aux, strict=True))
+
+    def metrics(self, aux: Sequence[ConstraintAux], prefix: str = "proximity") -> dict[str, jax.Array]:
+        """Every constraint's :meth:`Constraint.metrics`."""
+        out: dict[str, jax.Array] = {}
+        for c, a in zip(self.constraints, aux, strict=True):
+            out |= c.metrics(a, prefix)
+        return out
+
+
+def combine(*constraints: Constraint) -> ConstraintSet:
+    """The sum of ``constraints``; names repeated among them get ``_1``, ``_2``, ... suffixes."""
+    seen: dict[str, int] = {}
+    named = []
+    for c in constraints:
+        if isinstance(c, ConstraintSet):
+            raise TypeError("combine takes Constraint objects; pass a ConstraintSet's .constraints unpacked")
+        n = seen.get(c.name, 0)
+        seen[c.name] = n + 1
+        named.append(c if n == 0 else Constraint(c.statistic, c.distance, c.anchor, c.magnitude, f"{c.name}_{n}"))
+    return ConstraintSet(tuple(named))

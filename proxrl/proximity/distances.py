@@ -1,7 +1,10 @@
 """Distances d(a, b) between the anchor's statistic ``a = f(theta~)`` and the current ``b = f(theta)``.
 
-Elementwise distances are averaged over the elements of the statistic, so d is a scalar.
-All satisfy d(a, a) = 0 with zero gradient in b at b = a.
+Pure functions of two arrays of the same shape (a ``ValueError`` otherwise: (B,) against (B, 1)
+would broadcast to (B, B) silently). Elementwise distances are averaged over the elements, so d is
+a scalar. All satisfy d(a, a) = 0 with zero gradient in b at b = a. ``kl`` takes two distributions
+(:class:`PolicyOutput` with mean/log-std or logits). :func:`register` adds one to the registry that
+the trainer's config and CLI accept.
 """
 
 from __future__ import annotations
@@ -15,8 +18,20 @@ import jax
 import jax.numpy as jnp
 
 from proxrl.distributions import categorical_kl, gaussian_kl
+from proxrl.proximity.outputs import PolicyOutput
 
-__all__ = ["Distance", "REGISTRY", "squared", "absolute", "huber", "inverse_huber", "kl", "make_distance"]
+__all__ = [
+    "Distance",
+    "REGISTRY",
+    "register",
+    "get",
+    "check_shapes",
+    "squared",
+    "absolute",
+    "huber",
+    "inverse_huber",
+    "kl",
+]
 
 
 @dataclass(frozen=True)
@@ -27,11 +42,16 @@ class Distance:
     fn: Callable[..., jax.Array]
     needs_distribution: bool = False
 
+    def __call__(self, a: Any, b: Any) -> jax.Array:
+        return self.fn(a, b)
+
 
 REGISTRY: dict[str, Distance] = {}
 
 
-def _register(name: str, needs_distribution: bool = False) -> Callable:
+def register(name: str, needs_distribution: bool = False) -> Callable[[Callable], Callable]:
+    """Decorator: register ``fn(a, b) -> scalar`` as the distance ``name`` (the function is returned as is)."""
+
     def deco(fn: Callable) -> Callable:
         REGISTRY[name] = Distance(name, fn, needs_distribution)
         return fn
@@ -39,9 +59,25 @@ def _register(name: str, needs_distribution: bool = False) -> Callable:
     return deco
 
 
-@_register("squared")
+def get(name: str, **params: Any) -> Callable[[Any, Any], jax.Array]:
+    """The registered distance ``name`` with its parameters bound (e.g. ``get("huber", delta=2.0)``)."""
+    if name not in REGISTRY:
+        raise KeyError(f"unknown distance {name!r}; registered: {', '.join(sorted(REGISTRY))}")
+    fn = REGISTRY[name].fn
+    return partial(fn, **params) if params else fn
+
+
+def check_shapes(a: Any, b: Any, who: str) -> None:
+    """Raise ``ValueError`` unless ``a`` and ``b`` have the same shape (no silent broadcasting)."""
+    sa, sb = jnp.shape(a), jnp.shape(b)
+    if sa != sb:
+        raise ValueError(f"distance {who}: the anchor's statistic has shape {sa} and the current one {sb}")
+
+
+@register("squared")
 def squared(a: jax.Array, b: jax.Array) -> jax.Array:
     """d(a, b) = mean (a - b)^2."""
+    check_shapes(a, b, "squared")
     return jnp.mean((a - b) ** 2)
 
 
@@ -50,35 +86,39 @@ def _abs(x: jax.Array) -> jax.Array:
     return x * jax.lax.stop_gradient(jnp.sign(x))
 
 
-@_register("absolute")
+@register("absolute")
 def absolute(a: jax.Array, b: jax.Array) -> jax.Array:
     """d(a, b) = mean |a - b|."""
+    check_shapes(a, b, "absolute")
     return jnp.mean(_abs(a - b))
 
 
-@_register("huber")
+@register("huber")
 def huber(a: jax.Array, b: jax.Array, delta: float = 1.0) -> jax.Array:
     """d(a, b) = mean h(a - b), h(x) = x^2/2 for |x| <= delta, delta (|x| - delta/2) beyond."""
+    check_shapes(a, b, "huber")
     x = _abs(a - b)
     return jnp.mean(jnp.where(x <= delta, 0.5 * x**2, delta * (x - 0.5 * delta)))
 
 
-@_register("inverse_huber")
+@register("inverse_huber")
 def inverse_huber(a: jax.Array, b: jax.Array) -> jax.Array:
     """d(a, b) = mean g(a - b), g(x) = |x| for |x| <= 1, x^2/2 + 1/2 beyond (proximity VI's choice)."""
+    check_shapes(a, b, "inverse_huber")
     x = _abs(a - b)
     return jnp.mean(jnp.where(x <= 1.0, x, 0.5 * x**2 + 0.5))
 
 
-@_register("kl", needs_distribution=True)
-def kl(a: tuple[jax.Array, ...], b: tuple[jax.Array, ...]) -> jax.Array:
-    """d(a, b) = mean_s KL(pi_anchor(.|s) || pi_theta(.|s)), for Gaussian (mu, log sigma) or Categorical (logits,)."""
-    if len(a) == 1:
-        return jnp.mean(categorical_kl(a[0], b[0]))
-    return jnp.mean(gaussian_kl(a[0], a[1], b[0], b[1]))
-
-
-def make_distance(name: str, **params: Any) -> Callable[[Any, Any], jax.Array]:
-    """The distance ``name`` with its parameters bound (only Huber has one: ``delta``)."""
-    fn = REGISTRY[name].fn
-    return partial(fn, delta=params.get("delta", 1.0)) if name == "huber" else fn
+@register("kl", needs_distribution=True)
+def kl(a: PolicyOutput, b: PolicyOutput) -> jax.Array:
+    """d(a, b) = mean_s KL(pi_a(.|s) || pi_b(.|s)), for Gaussians (mean, log_std) or Categoricals (logits)."""
+    if not (isinstance(a, PolicyOutput) and isinstance(b, PolicyOutput)):
+        raise TypeError("distance kl takes two distributions (PolicyOutput), e.g. from statistics.distribution")
+    if a.is_categorical and b.is_categorical:
+        check_shapes(a.logits, b.logits, "kl")
+        return jnp.mean(categorical_kl(a.logits, b.logits))
+    if not (a.is_gaussian and b.is_gaussian):
+        raise ValueError("distance kl: both distributions must be Gaussian (mean, log_std) or Categorical (logits)")
+    check_shapes(a.mean, b.mean, "kl")
+    check_shapes(a.log_std, b.log_std, "kl")
+    return jnp.mean(gaussian_kl(a.mean, a.log_std, b.mean, b.log_std))

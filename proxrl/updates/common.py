@@ -1,19 +1,27 @@
-"""Pieces shared by the fast and exact updates: the optimizer and its preconditioner."""
+"""What the trainer's fast and exact steps share: the step context, the optimizer, its metric P,
+the non-finite guard and the anchor moves, all through :mod:`proxrl.proximity`'s public API."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from proxrl.config import PPOConfig
-from proxrl.proximity import Constraint
+import proxrl.proximity as px
+from proxrl.config import ExactConfig, PPOConfig
 
-__all__ = ["StepContext", "guard_nonfinite", "make_optimizer", "learning_rate_schedule", "preconditioner"]
+__all__ = [
+    "StepContext",
+    "advance_anchors",
+    "guard_nonfinite",
+    "learning_rate_schedule",
+    "make_optimizer",
+    "make_preconditioner",
+]
 
 ADAM_B2 = 0.999
 RMS_DECAY = 0.99
@@ -21,14 +29,26 @@ RMS_DECAY = 0.99
 
 @dataclass(frozen=True)
 class StepContext:
-    """What a gradient step needs besides the arrays (static under jit)."""
+    """What a gradient step needs besides the arrays (static under jit).
+
+    ``model`` is the network (the on-policy loop uses its value, log-prob and sampling),
+    ``loss_fn(params, batch) -> (loss, metrics)`` the algorithm's loss, ``policy_fn(params, obs)``
+    the network's :class:`proxrl.proximity.PolicyOutput`, ``constraints`` the proximity constraints
+    (empty for the plain algorithm), ``anchor_every[i]`` when constraint i's anchor moves ('step' or
+    'iteration'), ``update`` 'fast' (Algorithm 2) or 'exact' (Algorithm 1, with ``exact`` and
+    ``preconditioner``).
+    """
 
     model: Any
     loss_fn: Callable[[Any, Any], tuple[jax.Array, dict[str, jax.Array]]]
+    policy_fn: Callable[[Any, jax.Array], px.PolicyOutput]
     tx: optax.GradientTransformation
-    ppo: PPOConfig
     schedule: Callable[[jax.Array], jax.Array]
-    constraints: Sequence[Constraint]
+    constraints: px.ConstraintSet = field(default_factory=lambda: px.ConstraintSet(()))
+    anchor_every: tuple[str, ...] = ()
+    update: str = "fast"
+    exact: ExactConfig = field(default_factory=ExactConfig)
+    preconditioner: px.exact.Preconditioner | None = None
     nonfinite: str = "stop"
     num_epochs: int = 1
     num_minibatches: int = 1
@@ -46,6 +66,16 @@ def guard_nonfinite(
     return chosen, 1.0 - finite.astype(jnp.float32)
 
 
+def advance_anchors(
+    ctx: StepContext, cstates: tuple, params: Any, auxes: tuple[px.ConstraintAux, ...], when: str
+) -> tuple:
+    """Move the anchors whose ``anchor_every`` is ``when`` ('step' or 'iteration') to ``params``."""
+    return tuple(
+        c.update_anchor(s, params, a) if every == when else s
+        for c, s, a, every in zip(ctx.constraints.constraints, cstates, auxes, ctx.anchor_every, strict=True)
+    )
+
+
 def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterations: int) -> optax.Schedule:
     """lr_i = lr_0 * (1 - i / num_iterations) for every step of iteration i (baselines' annealing)."""
     if not cfg.anneal_lr:
@@ -59,7 +89,7 @@ def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterati
 
 
 def make_optimizer(cfg: PPOConfig, schedule: optax.Schedule) -> optax.GradientTransformation:
-    """clip_by_global_norm -> Adam (or identity for SGD) -> step size from ``schedule``."""
+    """clip_by_global_norm -> Adam (or RMSprop, or identity for SGD) -> step size from ``schedule``."""
     if cfg.optimizer == "adam":
         scale = optax.scale_by_adam(b2=ADAM_B2, eps=cfg.adam_eps)
     elif cfg.optimizer == "rmsprop":
@@ -69,18 +99,11 @@ def make_optimizer(cfg: PPOConfig, schedule: optax.Schedule) -> optax.GradientTr
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), scale, optax.scale_by_learning_rate(schedule))
 
 
-def preconditioner(opt_state: Any, cfg: PPOConfig, schedule: optax.Schedule, params: Any) -> Any:
-    """The diagonal P of the step just taken, Delta = -P * g: lr for SGD, lr / (sqrt(v_hat) + eps) for Adam,
-    lr / (sqrt(v) + eps) for RMSprop.
-
-    Call it on the optimizer state *after* ``tx.update``.
-    """
-    sched_state = opt_state[2]
-    lr = schedule(sched_state.count - 1)
-    if cfg.optimizer == "sgd":
-        return jax.tree.map(lambda p: jnp.full_like(p, lr), params)
+def make_preconditioner(cfg: PPOConfig, schedule: optax.Schedule) -> px.exact.Preconditioner:
+    """The optimizer's own diagonal P for the exact update (Delta = -P * g for SGD):
+    lr, lr / (sqrt(v) + eps) for RMSprop, lr / (sqrt(v_hat) + eps) for Adam."""
+    if cfg.optimizer == "adam":
+        return px.adam_preconditioner(schedule, b2=ADAM_B2, eps=cfg.adam_eps)
     if cfg.optimizer == "rmsprop":
-        return jax.tree.map(lambda v: lr / (jnp.sqrt(v) + cfg.adam_eps), opt_state[1].nu)
-    adam = opt_state[1]
-    bias = 1.0 - ADAM_B2 ** adam.count.astype(jnp.float32)
-    return jax.tree.map(lambda v: lr / (jnp.sqrt(v / bias) + cfg.adam_eps), adam.nu)
+        return px.rms_preconditioner(schedule, eps=cfg.adam_eps)
+    return px.sgd_preconditioner(schedule)

@@ -12,30 +12,31 @@ from typing import Any
 import jax
 import optax
 
-from proxrl.proximity import advance_anchors, proximity_penalty
-from proxrl.updates.common import StepContext, guard_nonfinite
+from proxrl.updates.common import StepContext, advance_anchors, guard_nonfinite
 
 __all__ = ["fast_step", "fast_objective"]
 
 
 def fast_objective(ctx: StepContext, params: Any, cstates: Any, batch: Any) -> tuple[jax.Array, tuple]:
-    """loss(theta) + sum_i k_i d_i(f_i(theta~_i), f_i(theta)), with (metrics, statistics) as aux."""
+    """loss(theta) + sum_i k_i d_i(f_i(theta~_i), f_i(theta)), with (metrics, constraint auxes) as aux.
+
+    This is where the proximity term enters the loss."""
     loss, metrics = ctx.loss_fn(params, batch)
-    penalty, pmetrics, stats = proximity_penalty(ctx.constraints, cstates, ctx.model, params, batch.obs)
-    return loss + penalty, (metrics | pmetrics, stats)
+    penalty, auxes = ctx.constraints.penalty(cstates, params, ctx.policy_fn, batch.obs)
+    return loss + penalty, (metrics | ctx.constraints.metrics(auxes), auxes)
 
 
 def fast_step(
     ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
 ) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
-    """theta <- optimizer step along the gradient of the penalised loss; then advance the anchors."""
+    """theta <- optimizer step along the gradient of the penalised loss; then move the per-step anchors."""
     del key
-    (total, (metrics, stats)), grads = jax.value_and_grad(fast_objective, argnums=1, has_aux=True)(
+    (total, (metrics, auxes)), grads = jax.value_and_grad(fast_objective, argnums=1, has_aux=True)(
         ctx, params, cstates, batch
     )
     updates, new_opt_state = ctx.tx.update(grads, opt_state, params)
     new_params = optax.apply_updates(params, updates)
     (new_params, opt_state), bad = guard_nonfinite(ctx, total, grads, (new_params, new_opt_state), (params, opt_state))
-    cstates = advance_anchors(ctx.constraints, cstates, new_params, stats, "step")
+    cstates = advance_anchors(ctx, cstates, new_params, auxes, "step")
     metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.tree.norm(grads), "losses/nonfinite": bad}
     return new_params, opt_state, cstates, metrics

@@ -1,0 +1,127 @@
+"""From a :class:`~proxrl.config.TrainConfig` to the learner: network, loss, optimizer and proximity
+constraints, built with :mod:`proxrl.proximity`'s public API like any user's loop would.
+
+:func:`constraint_from_config` is the one place where the config's names (``statistic``,
+``distance``, ``anchor``, ``magnitude``) become core objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+import proxrl.proximity as px
+from proxrl.algos import algorithm
+from proxrl.config import ConfigError, ConstraintConfig, ExactConfig, TrainConfig, validate_constraint
+from proxrl.nets import ActorCritic
+from proxrl.onpolicy import Learner
+from proxrl.updates import StepContext, make_optimizer, make_preconditioner
+from proxrl.updates.common import learning_rate_schedule
+
+__all__ = [
+    "anchor_from_config",
+    "build_constraints",
+    "build_learner",
+    "constraint_from_config",
+    "magnitude_from_config",
+]
+
+
+def anchor_from_config(c: ConstraintConfig) -> px.anchors.Anchor:
+    """``ema`` / ``previous`` / ``ema_statistic`` with the config's decay."""
+    if c.anchor == "ema":
+        return px.anchors.ema(c.decay)
+    if c.anchor == "previous":
+        return px.anchors.previous()
+    return px.anchors.ema_statistic(c.decay)
+
+
+def magnitude_from_config(c: ConstraintConfig, num_iterations: int) -> px.magnitudes.Magnitude:
+    """The k controller of ``c.magnitude``, updated once per iteration by the trainer."""
+    if c.magnitude == "exponential":
+        return px.magnitudes.exponential(c.k, c.k_decay)
+    if c.magnitude == "linear":
+        return px.magnitudes.linear(c.k, c.k_final, num_iterations)
+    if c.magnitude == "adaptive":
+        return px.magnitudes.adaptive(c.k, c.target)
+    return px.magnitudes.constant(c.k)
+
+
+def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str | None = None) -> px.Constraint:
+    """The :class:`proxrl.proximity.Constraint` a :class:`ConstraintConfig` describes."""
+    distance = px.distances.get(c.distance, delta=c.huber_delta) if c.distance == "huber" else c.distance
+    return px.constraint(
+        c.statistic, distance, anchor_from_config(c), magnitude_from_config(c, num_iterations), name=name
+    )
+
+
+def build_constraints(
+    configs: Sequence[ConstraintConfig], model: Any, num_iterations: int = 1
+) -> tuple[px.ConstraintSet, tuple[str, ...]]:
+    """Validate ``configs`` against ``model`` and build the constraints and each one's ``anchor_every``.
+
+    A constraint whose k is 0 for ever (k = 0 and any schedule but a linear one to k_final > 0) is
+    inactive and left out, so that k = 0 is the plain algorithm bit for bit (even an unused penalty
+    changes how XLA compiles the update). Repeated statistics are named ``entropy``, ``entropy_1``, ...
+    """
+    active, every = [], []
+    for i, c in enumerate(configs):
+        prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
+        validate_constraint(c, prefix)
+        stat = px.statistics.get(c.statistic)
+        if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
+            raise ConfigError(
+                f"{prefix}.statistic",
+                c.statistic,
+                f"is defined only for Gaussian policies; this policy is {model.kind} "
+                "(use entropy, distribution or value)",
+            )
+        if c.k == 0 and (c.magnitude != "linear" or c.k_final == 0):
+            continue  # k stays 0 for ever: the constraint is inactive
+        active.append(constraint_from_config(c, num_iterations))
+        every.append(c.anchor_every)
+    return px.combine(*active), tuple(every)
+
+
+def build_learner(
+    cfg: TrainConfig, obs_dim: int, act_dim: int, model: ActorCritic | None = None
+) -> tuple[ActorCritic, StepContext, Learner]:
+    """Model, step context (loss, optimizer, constraints) and the initial learner state for ``cfg``.
+
+    ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
+    model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
+    constraints, every = build_constraints(cfg.constraints(), model, cfg.num_iterations)
+    epochs, minibatches = cfg.schedule
+    schedule = learning_rate_schedule(cfg.ppo, epochs * minibatches, cfg.num_iterations)
+    tx = make_optimizer(cfg.ppo, schedule)
+    ppo_cfg, loss = cfg.ppo, algorithm(cfg.algo).loss
+
+    def loss_fn(params: Any, batch: Any) -> Any:
+        return loss(model, params, batch, ppo_cfg)
+
+    first = cfg.constraints()[0] if cfg.constraints() else None
+    ctx = StepContext(
+        model=model,
+        loss_fn=loss_fn,
+        policy_fn=model.outputs,
+        tx=tx,
+        schedule=schedule,
+        constraints=constraints,
+        anchor_every=every,
+        update=first.update if first is not None else "fast",
+        exact=first.exact if first is not None else ExactConfig(),
+        preconditioner=make_preconditioner(cfg.ppo, schedule),
+        nonfinite=cfg.nonfinite,
+        num_epochs=epochs,
+        num_minibatches=minibatches,
+    )
+    key = jax.random.PRNGKey(cfg.seed)
+    k_init, k_learner = jax.random.split(key)
+    params = model.init(k_init)
+    dummy_obs = jnp.zeros((cfg.minibatch_size, obs_dim), jnp.float32)
+    cstates = constraints.init(params, model.outputs, dummy_obs)
+    learner = Learner(params, tx.init(params), cstates, k_learner, jnp.zeros((), jnp.int32))
+    return model, ctx, learner
