@@ -25,13 +25,13 @@ run: setup
 
 ## Lint (ruff) and run the test suite.
 test: setup
-	$(BIN)/ruff check proxrl tests bench experiments
-	$(BIN)/ruff format --check proxrl tests bench experiments
+	$(BIN)/ruff check proxrl tests bench experiments examples
+	$(BIN)/ruff format --check proxrl tests bench experiments examples
 	$(BIN)/pytest -q
 
 format: setup
-	$(BIN)/ruff format proxrl tests bench experiments
-	$(BIN)/ruff check --fix proxrl tests bench experiments
+	$(BIN)/ruff format proxrl tests bench experiments examples
+	$(BIN)/ruff check --fix proxrl tests bench experiments examples
 
 bench: setup
 	$(BIN)/python bench/run.py
