@@ -12,7 +12,7 @@ import pytest
 
 from proxrl.config import PolicyConfig, PPOConfig, TrainConfig
 from proxrl.onpolicy import Rollout, gae, make_update
-from proxrl.train import build_learner
+from proxrl.learner import build_learner
 
 
 def reference_gae(rewards, values, dones, last_value, gamma, lam):
@@ -196,7 +196,7 @@ def test_make_update_bootstraps_truncated_steps_from_the_final_observation():
     expected, wrong = 0.5 * np.mean(adv**2), 0.5 * np.mean(adv_no_boot**2)
     assert abs(expected - wrong) > 1e-3 * expected
 
-    update = make_update(ctx, cfg.num_iterations, gamma, lam)
+    update = make_update(ctx, gamma, lam)
     before = jax.tree.map(np.array, params)
     new, metrics = update(learner, rollout)
     jax.tree.map(np.testing.assert_array_equal, before, jax.tree.map(np.asarray, new.params))

@@ -23,7 +23,7 @@ from proxrl.jax_envs import EnvState
 from proxrl.nets import ActorCritic
 from proxrl.ondevice import JaxNormalizer, make_rollout, make_trainer, train_on_device
 from proxrl.rollout import Collector
-from proxrl.train import build_learner
+from proxrl.learner import build_learner
 
 LIMIT = 5  # time limit of the point mass
 BOUND = 0.6  # it terminates beyond |x| > BOUND
