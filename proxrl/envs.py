@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from proxrl.config import ConfigError, closest
-from proxrl.fast_mujoco import make_fast_vec_env
+from proxrl.fast_mujoco import MujocoVectorEnv, fast_step_supported
 
 __all__ = ["make_vec_env", "check_spaces", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
 
@@ -78,9 +78,13 @@ def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium", process
         envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
     elif backend in ("gymnasium", "gymnasium-sync"):
         check_env_id(env_id)
-        fast = make_fast_vec_env(env_id, num_envs, processes=processes) if backend == "gymnasium" else None
-        if fast is not None:
-            envs = fast
+        if backend == "gymnasium" and fast_step_supported(env_id):
+            if processes > 1:
+                from proxrl.env_workers import ProcessVectorEnv
+
+                envs = ProcessVectorEnv(env_id, num_envs, processes)
+            else:
+                envs = MujocoVectorEnv(env_id, num_envs)
         else:
             envs = gym.make_vec(
                 env_id,

@@ -35,7 +35,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-__all__ = ["TASKS", "MujocoVectorEnv", "make_fast_vec_env"]
+__all__ = ["TASKS", "MujocoVectorEnv", "fast_step_supported"]
 
 CHECK_STEPS = 300  # steps of the construction-time comparison with Gymnasium's own step
 
@@ -271,12 +271,11 @@ def matches_gymnasium(env_id: str, steps: int = CHECK_STEPS, seed: int = 12345, 
         fast.close()
 
 
-def make_fast_vec_env(env_id: str, num_envs: int, processes: int = 1, **kwargs: Any) -> gym.vector.VectorEnv | None:
-    """A :class:`MujocoVectorEnv` (``processes`` 1) or a :class:`proxrl.env_workers.ProcessVectorEnv` of
-    ``processes`` slices if ``env_id`` is in :data:`TASKS` and passes :func:`matches_gymnasium`; ``None``
-    otherwise (with a warning when the check failed), so the caller uses Gymnasium's."""
+def fast_step_supported(env_id: str, **kwargs: Any) -> bool:
+    """True if ``env_id`` is in :data:`TASKS` and passes :func:`matches_gymnasium`; False otherwise (with
+    a warning when the check failed), so the caller uses Gymnasium's SyncVectorEnv."""
     if env_id not in TASKS:
-        return None
+        return False
     try:
         diff = matches_gymnasium(env_id, **kwargs)
     except Exception as e:  # noqa: BLE001 - an env the fast step cannot handle: use Gymnasium's
@@ -285,11 +284,7 @@ def make_fast_vec_env(env_id: str, num_envs: int, processes: int = 1, **kwargs: 
         warnings.warn(
             f"proxrl's fast vector step for {env_id} does not match Gymnasium's ({diff}); "
             "using Gymnasium's SyncVectorEnv",
-            stacklevel=2,
+            stacklevel=3,
         )
-        return None
-    if processes > 1:
-        from proxrl.env_workers import ProcessVectorEnv
-
-        return ProcessVectorEnv(env_id, num_envs, processes, **kwargs)
-    return MujocoVectorEnv(env_id, num_envs, **kwargs)
+        return False
+    return True
