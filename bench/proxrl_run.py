@@ -156,7 +156,7 @@ def main() -> None:
         tensorboard=args.run_dir,
         checkpoint_every=args.checkpoint_every,
         ppo=PPOConfig(num_steps=args.num_steps),
-        proximity=ConstraintConfig(update=args.update),
+        update=args.update,
     )
     t_imports = time.perf_counter() - T_PROCESS
     times: list[float] = []  # row['charts/time'] at the end of each iteration

@@ -14,9 +14,11 @@ from typing import Any
 __version__ = "0.1.0"
 
 _LAZY = {
+    "A2CConfig": "proxrl.config",
     "ConfigError": "proxrl.config",
     "ConstraintConfig": "proxrl.config",
     "ExactConfig": "proxrl.config",
+    "OnPolicyConfig": "proxrl.config",
     "PolicyConfig": "proxrl.config",
     "PPOConfig": "proxrl.config",
     "TrainConfig": "proxrl.config",
@@ -24,9 +26,11 @@ _LAZY = {
 }
 
 __all__ = [
+    "A2CConfig",
     "ConfigError",
     "ConstraintConfig",
     "ExactConfig",
+    "OnPolicyConfig",
     "PPOConfig",
     "PolicyConfig",
     "Result",

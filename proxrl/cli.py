@@ -180,11 +180,29 @@ def _eval(args: EvalArgs) -> int:
     return 0
 
 
+MOVED_FLAGS = {"--proximity.update": "--update", "--proximity.exact.": "--exact."}
+"""Flags of proxrl 0.1 that moved: the update and the exact update's settings belong to the run."""
+
+
+def moved_flag(argv: list[str]) -> str | None:
+    """A one-line error for the first flag of ``argv`` that moved (see :data:`MOVED_FLAGS`), else None."""
+    for arg in argv:
+        for old, new in MOVED_FLAGS.items():
+            if arg.startswith(old):
+                flag = arg.split("=", 1)[0]
+                return f"{flag} has moved to {new + flag[len(old) :] if old.endswith('.') else new}"
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
     from proxrl._jax_setup import configure_jax
 
     configure_jax()  # the command line is an entry point: it may set JAX's global options
+    moved = moved_flag(sys.argv[1:] if argv is None else argv)
+    if moved is not None:
+        print(f"proxrl: error: {moved}", file=sys.stderr)
+        return 2
     cmd = tyro.extras.subcommand_cli_from_dict(
         {
             "train": TrainConfig,

@@ -16,9 +16,11 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 __all__ = [
+    "A2CConfig",
     "ConfigError",
     "ConstraintConfig",
     "ExactConfig",
+    "OnPolicyConfig",
     "PolicyConfig",
     "PPOConfig",
     "TrainConfig",
@@ -57,8 +59,8 @@ class PolicyConfig:
 
 
 @dataclass
-class PPOConfig:
-    """PPO hyperparameters (defaults: openai/baselines PPO for MuJoCo)."""
+class OnPolicyConfig:
+    """What every on-policy algorithm of proxrl reads: rollout, returns, loss weights, optimizer."""
 
     learning_rate: float = 3e-4
     """Adam (or SGD) step size."""
@@ -66,18 +68,10 @@ class PPOConfig:
     """Anneal the learning rate linearly to 0 over training."""
     num_steps: int = 256
     """Steps per environment per rollout; batch = num_envs * num_steps."""
-    num_epochs: int = 10
-    """Passes over each rollout batch."""
-    num_minibatches: int = 32
-    """Minibatches per epoch; must divide the batch."""
     gamma: float = 0.99
     """Discount factor."""
     gae_lambda: float = 0.95
     """GAE lambda."""
-    clip_coef: float = 0.2
-    """PPO surrogate clipping epsilon."""
-    clip_vloss: bool = True
-    """Clip the value loss around the old values (baselines does)."""
     vf_coef: float = 0.5
     """Value loss coefficient."""
     ent_coef: float = 0.0
@@ -90,6 +84,27 @@ class PPOConfig:
     """Optimizer (rmsprop: decay 0.99, as A2C). SGD makes the exact update reduce to eq. (2) of the paper."""
     adam_eps: float = 1e-5
     """Adam epsilon."""
+
+
+@dataclass
+class PPOConfig(OnPolicyConfig):
+    """PPO's hyperparameters (``--ppo.*``; defaults: openai/baselines PPO for MuJoCo)."""
+
+    num_epochs: int = 10
+    """Passes over each rollout batch."""
+    num_minibatches: int = 32
+    """Minibatches per epoch; must divide the batch."""
+    clip_coef: float = 0.2
+    """PPO surrogate clipping epsilon."""
+    clip_vloss: bool = True
+    """Clip the value loss around the old values (baselines does)."""
+
+
+@dataclass
+class A2CConfig(OnPolicyConfig):
+    """A2C's hyperparameters (``--a2c.*``): one full-batch step per rollout. The defaults are the
+    shared on-policy ones (SB3's A2C uses learning_rate 7e-4, rmsprop, num_steps 5, gae_lambda 1,
+    norm_adv false: see experiments/a2c_hopper.toml)."""
 
 
 @dataclass
@@ -139,10 +154,6 @@ class ConstraintConfig:
     """Target distance of the adaptive schedule (k doubles above 1.5x target, halves below target/1.5)."""
     huber_delta: float = 1.0
     """Delta of the Huber distance."""
-    update: Literal["fast", "exact"] = "fast"
-    """fast: Algorithm 2 (penalty added to the loss); exact: Algorithm 1 (inner proximal loop)."""
-    exact: ExactConfig = field(default_factory=ExactConfig)
-    """Inner loop of the exact update."""
 
 
 @dataclass
@@ -152,8 +163,8 @@ class TrainConfig:
     env: str = "Hopper-v5"
     """Gymnasium environment id (Box action space)."""
     algo: Literal["ppo", "pc-ppo", "a2c", "pc-a2c"] = "pc-ppo"
-    """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. A2C takes
-    one full-batch step per rollout and reads its other hyperparameters from --ppo.*."""
+    """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. PPO reads
+    --ppo.*, A2C (one full-batch step per rollout) --a2c.*."""
     seed: int = 0
     """Random seed (network init, sampling, env resets)."""
     num_seeds: int = 1
@@ -177,13 +188,20 @@ class TrainConfig:
     run_dir: str | None = None
     """Run directory (config, metrics, TensorBoard, checkpoints); None writes nothing to disk."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
-    """PPO hyperparameters."""
+    """PPO hyperparameters (algo ppo / pc-ppo)."""
+    a2c: A2CConfig = field(default_factory=A2CConfig)
+    """A2C hyperparameters (algo a2c / pc-a2c)."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Networks."""
     proximity: ConstraintConfig = field(default_factory=ConstraintConfig)
     """The proximity constraint used by pc-ppo."""
     extra_constraints: tuple[ConstraintConfig, ...] = ()
     """Further constraints combined with the first (Python API)."""
+    update: Literal["fast", "exact"] = "fast"
+    """How the constraints are optimised: fast = Algorithm 2 (the penalty added to the loss); exact =
+    Algorithm 1 (the optimizer's step, then the proximal map of the penalty)."""
+    exact: ExactConfig = field(default_factory=ExactConfig)
+    """Inner loop of the exact update."""
     normalize_obs: bool = True
     """Normalise observations with running statistics shared across the vector of envs."""
     normalize_reward: bool = True
@@ -205,8 +223,13 @@ class TrainConfig:
     """Show a progress bar."""
 
     @property
+    def onpolicy(self) -> OnPolicyConfig:
+        """The hyperparameters of ``algo``: ``ppo`` for PPO, ``a2c`` for A2C."""
+        return self.a2c if self.algo.endswith("a2c") else self.ppo
+
+    @property
     def batch_size(self) -> int:
-        return self.num_envs * self.ppo.num_steps
+        return self.num_envs * self.onpolicy.num_steps
 
     @property
     def schedule(self) -> tuple[int, int]:
@@ -249,15 +272,15 @@ def _choice(name: str, value: str, options: tuple[str, ...] | list[str]) -> None
         raise ConfigError(name, value, f"must be one of {', '.join(options)}{closest(str(value), options)}")
 
 
-def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
-    """Check one constraint's fields; combinations needing the policy are checked in ``proximity``."""
+def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: str = "fast") -> None:
+    """Check one constraint's fields (``update``: the run's); combinations needing the policy are checked
+    when the learner is built (:func:`proxrl.learner.build_constraints`)."""
     from proxrl.proximity import distances, statistics
 
     _choice(f"{prefix}.statistic", c.statistic, sorted(statistics.REGISTRY))
     _choice(f"{prefix}.distance", c.distance, sorted(distances.REGISTRY))
     _choice(f"{prefix}.anchor", c.anchor, ANCHORS)
     _choice(f"{prefix}.magnitude", c.magnitude, MAGNITUDES)
-    _choice(f"{prefix}.update", c.update, UPDATES)
     _choice(f"{prefix}.anchor_every", c.anchor_every, ("step", "iteration"))
     _in_range(f"{prefix}.decay", c.decay, 0.0, 1.0, hi_open=True)
     _in_range(f"{prefix}.k", c.k, 0.0, math.inf, hi_open=True)
@@ -265,18 +288,8 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity") -> None:
     _in_range(f"{prefix}.k_final", c.k_final, 0.0, math.inf, hi_open=True)
     _positive(f"{prefix}.target", c.target)
     _positive(f"{prefix}.huber_delta", c.huber_delta)
-    _in_range(f"{prefix}.exact.noise", c.exact.noise, 0.0, math.inf, hi_open=True)
-    _positive(f"{prefix}.exact.max_steps", c.exact.max_steps, integer=True)
-    _positive(f"{prefix}.exact.tol", c.exact.tol)
-    _in_range(f"{prefix}.exact.step_size", c.exact.step_size, 1e-6, 1.0)
-    if (
-        not isinstance(c.exact.fallback_steps, int)
-        or isinstance(c.exact.fallback_steps, bool)
-        or (c.exact.fallback_steps < 0)
-    ):
-        raise ConfigError(f"{prefix}.exact.fallback_steps", c.exact.fallback_steps, "must be an integer >= 0")
     follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
-    if follows_params and c.update == "fast" and c.anchor_every == "step" and c.k > 0:
+    if follows_params and update == "fast" and c.anchor_every == "step" and c.k > 0:
         warnings.warn(
             f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
             f"(anchor={c.anchor!r}, decay={c.decay}, anchor_every='step') makes the penalty's gradient zero: "
@@ -338,30 +351,7 @@ def validate(cfg: TrainConfig) -> None:
     if cfg.seed + cfg.num_seeds > 2**31:
         raise ConfigError("num_seeds", cfg.num_seeds, f"seed + num_seeds must stay below 2**31 (seed is {cfg.seed})")
     _positive("total_steps", cfg.total_steps, integer=True)
-    p = cfg.ppo
-    _positive("ppo.learning_rate", p.learning_rate)
-    _positive("ppo.num_steps", p.num_steps, integer=True)
-    _positive("ppo.num_epochs", p.num_epochs, integer=True)
-    _positive("ppo.num_minibatches", p.num_minibatches, integer=True)
-    if cfg.batch_size % cfg.schedule[1] != 0:
-        raise ConfigError(
-            "ppo.num_minibatches",
-            p.num_minibatches,
-            f"must divide the batch num_envs*num_steps = {cfg.num_envs}*{p.num_steps} = {cfg.batch_size}",
-        )
-    if cfg.minibatch_size < 2:
-        raise ConfigError("ppo.num_minibatches", p.num_minibatches, "minibatches need at least 2 samples")
-    if cfg.total_steps < cfg.batch_size:
-        raise ConfigError("total_steps", cfg.total_steps, f"must be at least one batch ({cfg.batch_size})")
-    _in_range("ppo.gamma", p.gamma, 0.0, 1.0)
-    _in_range("ppo.gae_lambda", p.gae_lambda, 0.0, 1.0)
-    _positive("ppo.clip_coef", p.clip_coef)
-    _in_range("ppo.vf_coef", p.vf_coef, 0.0, math.inf, hi_open=True)
-    if not math.isfinite(p.ent_coef):
-        raise ConfigError("ppo.ent_coef", p.ent_coef, "must be finite")
-    _positive("ppo.max_grad_norm", p.max_grad_norm)
-    _choice("ppo.optimizer", p.optimizer, ("adam", "sgd", "rmsprop"))
-    _positive("ppo.adam_eps", p.adam_eps)
+    _check_algorithm_settings(cfg)
     if not cfg.policy.hidden_sizes:
         raise ConfigError("policy.hidden_sizes", cfg.policy.hidden_sizes, "needs at least one layer")
     for w in cfg.policy.hidden_sizes:
@@ -375,13 +365,60 @@ def validate(cfg: TrainConfig) -> None:
         raise ConfigError("checkpoint_every", cfg.checkpoint_every, "must be an integer >= 0")
     _positive("keep_checkpoints", cfg.keep_checkpoints, integer=True)
     _choice("nonfinite", cfg.nonfinite, ("stop", "skip"))
+    _choice("update", cfg.update, UPDATES)
+    _check_exact(cfg.exact)
     for i, c in enumerate(cfg.constraints()):
-        validate_constraint(c, "proximity" if i == 0 else f"extra_constraints[{i - 1}]")
-    updates = {c.update for c in cfg.constraints()}
-    if len(updates) > 1:
+        validate_constraint(c, "proximity" if i == 0 else f"extra_constraints[{i - 1}]", cfg.update)
+
+
+def _check_exact(e: ExactConfig) -> None:
+    _in_range("exact.noise", e.noise, 0.0, math.inf, hi_open=True)
+    _positive("exact.max_steps", e.max_steps, integer=True)
+    _positive("exact.tol", e.tol)
+    _in_range("exact.step_size", e.step_size, 1e-6, 1.0)
+    if not isinstance(e.fallback_steps, int) or isinstance(e.fallback_steps, bool) or e.fallback_steps < 0:
+        raise ConfigError("exact.fallback_steps", e.fallback_steps, "must be an integer >= 0")
+
+
+def _check_algorithm_settings(cfg: TrainConfig) -> None:
+    """The active algorithm's hyperparameters (``ppo.*`` or ``a2c.*``), and none set for the other one."""
+    is_a2c = cfg.algo.endswith("a2c")
+    name, other = ("a2c", "ppo") if is_a2c else ("ppo", "a2c")
+    unused, default = (cfg.ppo, PPOConfig()) if is_a2c else (cfg.a2c, A2CConfig())
+    changed = [f.name for f in dataclasses.fields(unused) if getattr(unused, f.name) != getattr(default, f.name)]
+    if changed:
+        moved = [f for f in changed if hasattr(cfg.onpolicy, f)]
+        hint = f"set {', '.join(f'{name}.{f}' for f in moved)} instead" if moved else f"{other}.* is not used"
         raise ConfigError(
-            "extra_constraints", [c.update for c in cfg.constraints()], "all constraints share one update"
+            f"{other}.{changed[0]}",
+            getattr(unused, changed[0]),
+            f"algo {cfg.algo!r} reads {name}.* (--{name}.*), not {other}.*: {hint}",
         )
+    p = cfg.onpolicy
+    _positive(f"{name}.learning_rate", p.learning_rate)
+    _positive(f"{name}.num_steps", p.num_steps, integer=True)
+    if not is_a2c:
+        _positive("ppo.num_epochs", cfg.ppo.num_epochs, integer=True)
+        _positive("ppo.num_minibatches", cfg.ppo.num_minibatches, integer=True)
+        if cfg.batch_size % cfg.schedule[1] != 0:
+            raise ConfigError(
+                "ppo.num_minibatches",
+                cfg.ppo.num_minibatches,
+                f"must divide the batch num_envs*num_steps = {cfg.num_envs}*{p.num_steps} = {cfg.batch_size}",
+            )
+        if cfg.minibatch_size < 2:
+            raise ConfigError("ppo.num_minibatches", cfg.ppo.num_minibatches, "minibatches need at least 2 samples")
+        _positive("ppo.clip_coef", cfg.ppo.clip_coef)
+    if cfg.total_steps < cfg.batch_size:
+        raise ConfigError("total_steps", cfg.total_steps, f"must be at least one batch ({cfg.batch_size})")
+    _in_range(f"{name}.gamma", p.gamma, 0.0, 1.0)
+    _in_range(f"{name}.gae_lambda", p.gae_lambda, 0.0, 1.0)
+    _in_range(f"{name}.vf_coef", p.vf_coef, 0.0, math.inf, hi_open=True)
+    if not math.isfinite(p.ent_coef):
+        raise ConfigError(f"{name}.ent_coef", p.ent_coef, "must be finite")
+    _positive(f"{name}.max_grad_norm", p.max_grad_norm)
+    _choice(f"{name}.optimizer", p.optimizer, ("adam", "sgd", "rmsprop"))
+    _positive(f"{name}.adam_eps", p.adam_eps)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
@@ -389,8 +426,28 @@ def to_dict(cfg: Any) -> dict[str, Any]:
     return dataclasses.asdict(cfg)
 
 
+def _upgrade(d: dict[str, Any]) -> dict[str, Any]:
+    """A config dict written by proxrl 0.1 in today's layout: the update and the exact update's settings
+    moved from ``proximity`` to the run; A2C's hyperparameters from ``ppo`` to ``a2c``."""
+    d = dict(d)
+    prox = dict(d.get("proximity") or {})
+    for key in ("update", "exact"):
+        if key in prox:
+            d.setdefault(key, prox.pop(key))
+    if "proximity" in d:
+        d["proximity"] = prox
+    if "extra_constraints" in d:
+        d["extra_constraints"] = [
+            {k: v for k, v in c.items() if k not in ("update", "exact")} for c in d["extra_constraints"]
+        ]
+    if str(d.get("algo", "")).endswith("a2c") and "a2c" not in d and "ppo" in d:
+        shared = {f.name for f in dataclasses.fields(OnPolicyConfig)}
+        d["a2c"] = {k: v for k, v in d.pop("ppo").items() if k in shared}
+    return d
+
+
 def from_dict(d: dict[str, Any]) -> TrainConfig:
-    """Rebuild a :class:`TrainConfig` from :func:`to_dict` output."""
+    """Rebuild a :class:`TrainConfig` from :func:`to_dict` output (also of proxrl 0.1)."""
 
     def build(cls: type, data: dict[str, Any]) -> Any:
         kwargs = {}
@@ -398,8 +455,10 @@ def from_dict(d: dict[str, Any]) -> TrainConfig:
             if f.name not in data:
                 continue
             v = data[f.name]
-            if f.name in ("ppo",):
+            if f.name == "ppo":
                 v = build(PPOConfig, v)
+            elif f.name == "a2c":
+                v = build(A2CConfig, v)
             elif f.name == "policy":
                 v = build(PolicyConfig, v)
             elif f.name == "proximity":
@@ -413,4 +472,4 @@ def from_dict(d: dict[str, Any]) -> TrainConfig:
             kwargs[f.name] = v
         return cls(**kwargs)
 
-    return build(TrainConfig, d)
+    return build(TrainConfig, _upgrade(d))

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 
 import proxrl.proximity as px
 from proxrl.algos import algorithm
-from proxrl.config import ConfigError, ConstraintConfig, ExactConfig, TrainConfig, validate_constraint
+from proxrl.config import ConfigError, ConstraintConfig, TrainConfig, validate_constraint
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
 from proxrl.updates import StepContext, make_optimizer, make_preconditioner
@@ -59,7 +59,7 @@ def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str |
 
 
 def build_constraints(
-    configs: Sequence[ConstraintConfig], model: Any, num_iterations: int = 1
+    configs: Sequence[ConstraintConfig], model: Any, num_iterations: int = 1, update: str = "fast"
 ) -> tuple[px.ConstraintSet, tuple[str, ...]]:
     """Validate ``configs`` against ``model`` and build the constraints and each one's ``anchor_every``.
 
@@ -70,7 +70,7 @@ def build_constraints(
     active, every = [], []
     for i, c in enumerate(configs):
         prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
-        validate_constraint(c, prefix)
+        validate_constraint(c, prefix, update)
         stat = px.statistics.get(c.statistic)
         if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
             raise ConfigError(
@@ -93,16 +93,15 @@ def build_learner(
 
     ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
     model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
-    constraints, every = build_constraints(cfg.constraints(), model, cfg.num_iterations)
+    constraints, every = build_constraints(cfg.constraints(), model, cfg.num_iterations, cfg.update)
     epochs, minibatches = cfg.schedule
-    schedule = learning_rate_schedule(cfg.ppo, epochs * minibatches, cfg.num_iterations)
-    tx = make_optimizer(cfg.ppo, schedule)
-    ppo_cfg, loss = cfg.ppo, algorithm(cfg.algo).loss
+    settings, loss = cfg.onpolicy, algorithm(cfg.algo).loss
+    schedule = learning_rate_schedule(settings, epochs * minibatches, cfg.num_iterations)
+    tx = make_optimizer(settings, schedule)
 
     def loss_fn(params: Any, batch: Any) -> Any:
-        return loss(model, params, batch, ppo_cfg)
+        return loss(model, params, batch, settings)
 
-    first = cfg.constraints()[0] if cfg.constraints() else None
     ctx = StepContext(
         model=model,
         loss_fn=loss_fn,
@@ -111,9 +110,9 @@ def build_learner(
         schedule=schedule,
         constraints=constraints,
         anchor_every=every,
-        update=first.update if first is not None else "fast",
-        exact=first.exact if first is not None else ExactConfig(),
-        preconditioner=make_preconditioner(cfg.ppo, schedule),
+        update=cfg.update,
+        exact=cfg.exact,
+        preconditioner=make_preconditioner(settings, schedule),
         nonfinite=cfg.nonfinite,
         num_epochs=epochs,
         num_minibatches=minibatches,

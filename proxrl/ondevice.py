@@ -102,7 +102,7 @@ class JaxNormalizer:
         return cls(
             obs_dim,
             cfg.num_envs,
-            cfg.ppo.gamma,
+            cfg.onpolicy.gamma,
             cfg.clip_obs,
             cfg.clip_reward,
             cfg.normalize_obs,
@@ -301,9 +301,9 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
         from proxrl.jax_envs import make
 
         env = make(cfg.env)
-    T, N = cfg.ppo.num_steps, cfg.num_envs
+    T, N = cfg.onpolicy.num_steps, cfg.num_envs
     model, ctx, learner = build_learner(cfg, env.obs_dim, env.act_dim)
-    update = make_update(ctx, cfg.ppo.gamma, cfg.ppo.gae_lambda)
+    update = make_update(ctx, cfg.onpolicy.gamma, cfg.onpolicy.gae_lambda)
     norm = JaxNormalizer.from_config(cfg, env.obs_dim)
     reset, collect = make_rollout(env, model, norm, N)
     seed_key = jax.random.PRNGKey(cfg.seed)
@@ -390,7 +390,7 @@ def train_on_device(
     """Train ``cfg`` with the rollout and the update on the device, ``iterations_per_call`` per call.
 
     ``cfg.num_envs`` JAX envs (``env``, default ``proxrl.jax_envs.make(cfg.env)``) step in
-    ``cfg.ppo.num_steps``-step rollouts for ``cfg.num_iterations`` iterations. Returns the final
+    ``cfg.onpolicy.num_steps``-step rollouts for ``cfg.num_iterations`` iterations. Returns the final
     learner and one metrics row per iteration, with the keys of :func:`proxrl.train.train`'s rows
     (``charts/sps`` and ``charts/time`` are those of the end of the call that ran the iteration;
     times exclude the compile, reported in ``compile_s``). ``callback(iteration, row)`` runs after

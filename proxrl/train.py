@@ -218,10 +218,10 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     built = [build_learner(m, model.obs_dim, model.act_dim, model) for m in members]
     ctx = built[0][1]
     learner = _stack([b[2] for b in built])
-    update = make_update(ctx, cfg.ppo.gamma, cfg.ppo.gae_lambda, S)
+    update = make_update(ctx, cfg.onpolicy.gamma, cfg.onpolicy.gae_lambda, S)
     normalizers = [_normalizer(m, model.obs_dim) for m in members]
     policy = None if S == 1 else (lambda params, obs, noise: act_seeds(model, S, params, obs, noise))
-    collector = Collector(envs, model, normalizers, cfg.ppo.num_steps, policy)
+    collector = Collector(envs, model, normalizers, cfg.onpolicy.num_steps, policy)
     run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
     versions = _versions()
     spaces = {"obs_space": str(obs_space), "act_space": str(act_space)}
@@ -283,7 +283,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     start = time.perf_counter() - elapsed_before
     progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
     interrupted = False
-    T, E = cfg.ppo.num_steps, cfg.num_envs
+    T, E = cfg.onpolicy.num_steps, cfg.num_envs
     try:
         for it in range(start_iteration, cfg.num_iterations):
             noise = np.concatenate(
@@ -422,7 +422,13 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
 
 def _normalizer(cfg: TrainConfig, obs_dim: int) -> Normalizer:
     return Normalizer(
-        obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
+        obs_dim,
+        cfg.num_envs,
+        cfg.onpolicy.gamma,
+        cfg.clip_obs,
+        cfg.clip_reward,
+        cfg.normalize_obs,
+        cfg.normalize_reward,
     )
 
 

@@ -5,7 +5,7 @@ import dataclasses
 import pytest
 
 from proxrl import ConfigError, ConstraintConfig, PPOConfig, TrainConfig, train
-from proxrl.config import from_dict, to_dict, validate
+from proxrl.config import A2CConfig, from_dict, to_dict, validate
 
 
 def _cfg(**kw):
@@ -35,11 +35,12 @@ def _cfg(**kw):
             "proximity.anchor",
             "per state",
         ),
-        (
-            _cfg(proximity=ConstraintConfig(exact=dataclasses.replace(ConstraintConfig().exact, max_steps=0))),
-            "proximity.exact.max_steps",
-            "positive integer",
-        ),
+        (_cfg(exact=dataclasses.replace(TrainConfig().exact, max_steps=0)), "exact.max_steps", "positive integer"),
+        (_cfg(update="exakt"), "update", "did you mean 'exact'"),
+        (_cfg(algo="a2c", ppo=PPOConfig(learning_rate=1e-3)), "ppo.learning_rate", "set a2c.learning_rate instead"),
+        (_cfg(algo="a2c", ppo=PPOConfig(clip_coef=0.1)), "ppo.clip_coef", r"ppo\.\* is not used"),
+        (_cfg(algo="ppo", a2c=A2CConfig(num_steps=5)), "a2c.num_steps", "set ppo.num_steps instead"),
+        (_cfg(algo="a2c", a2c=A2CConfig(gamma=2.0)), "a2c.gamma", r"\[0.0, 1.0\]"),
     ],
 )
 def test_bad_values_name_field_value_and_allowed(cfg, field, fragment):
@@ -92,12 +93,32 @@ def test_a_fast_update_whose_anchor_follows_the_params_every_step_warns():
     for c in (ConstraintConfig(anchor="previous"), ConstraintConfig(anchor="ema", decay=0.0)):
         with pytest.warns(UserWarning, match="gradient zero"):
             validate_constraint(c)
-    for c in (
-        ConstraintConfig(anchor="previous", anchor_every="iteration"),
-        ConstraintConfig(anchor="previous", update="exact"),
-        ConstraintConfig(anchor="ema", decay=0.99),
-        ConstraintConfig(anchor="previous", k=0.0),
+    for c, update in (
+        (ConstraintConfig(anchor="previous", anchor_every="iteration"), "fast"),
+        (ConstraintConfig(anchor="previous"), "exact"),
+        (ConstraintConfig(anchor="ema", decay=0.99), "fast"),
+        (ConstraintConfig(anchor="previous", k=0.0), "fast"),
     ):
         with warnings.catch_warnings():
             warnings.simplefilter("error")
-            validate_constraint(c)
+            validate_constraint(c, update=update)
+
+
+def test_a_config_of_proxrl_0_1_is_read_in_the_new_layout():
+    """0.1 kept the update and the exact settings in proximity, and A2C's settings in ppo."""
+    old = to_dict(TrainConfig(algo="pc-a2c"))
+    del old["a2c"], old["update"], old["exact"]
+    old["ppo"]["learning_rate"] = 7e-4
+    old["proximity"] |= {"update": "exact", "exact": {"noise": 0.1, "max_steps": 5, "tol": 1e-6, "step_size": 1.0}}
+    cfg = from_dict(old)
+    assert cfg.update == "exact" and cfg.exact.noise == 0.1 and cfg.exact.max_steps == 5
+    assert cfg.a2c.learning_rate == 7e-4 and cfg.ppo == PPOConfig()
+    validate(cfg)
+
+
+def test_moved_cli_flags_are_named():
+    from proxrl.cli import moved_flag
+
+    assert moved_flag(["--proximity.update", "exact"]) == "--proximity.update has moved to --update"
+    assert moved_flag(["--proximity.exact.max-steps=3"]) == "--proximity.exact.max-steps has moved to --exact.max-steps"
+    assert moved_flag(["--proximity.k", "0.1"]) is None

@@ -79,7 +79,7 @@ def test_same_seed_same_numbers_different_seed_differs(small, algo):
 
 
 def test_exact_update_trains(small):
-    r = train(small(algo="pc-ppo", proximity=ConstraintConfig(update="exact", k=1.0)))
+    r = train(small(algo="pc-ppo", update="exact", proximity=ConstraintConfig(k=1.0)))
     assert r.metrics[-1]["proximity/inner_steps"] >= 1
     assert np.isfinite(r.metrics[-1]["losses/total"])
 

@@ -9,12 +9,12 @@ import jax.numpy as jnp
 
 from proxrl.algos.ppo import value_loss
 from proxrl.batch import Batch
-from proxrl.config import PPOConfig
+from proxrl.config import OnPolicyConfig
 
 __all__ = ["a2c_loss"]
 
 
-def a2c_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
+def a2c_loss(model: Any, params: Any, batch: Batch, cfg: OnPolicyConfig) -> tuple[jax.Array, dict[str, jax.Array]]:
     """loss = -mean(A * log pi(a|s)) + vf_coef * 1/2 mean (V - R)^2 - ent_coef * H.
 
     One full-batch step per rollout (``TrainConfig.schedule``), so the

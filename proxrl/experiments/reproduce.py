@@ -49,7 +49,7 @@ R = dataclasses.replace
 HOPPER_METHODS: dict[str, Callable[[TrainConfig], TrainConfig]] = {
     "ppo": lambda c: R(c, algo="ppo"),
     "pc-ppo": lambda c: R(c, algo="pc-ppo"),
-    "pc-ppo-exact": lambda c: R(c, algo="pc-ppo", proximity=R(c.proximity, update="exact")),
+    "pc-ppo-exact": lambda c: R(c, algo="pc-ppo", update="exact"),
     "ppo-ent0.01": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.01)),
     "ppo-ent0.001": lambda c: R(c, algo="ppo", ppo=R(c.ppo, ent_coef=0.001)),
 }

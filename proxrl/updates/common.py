@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import optax
 
 import proxrl.proximity as px
-from proxrl.config import ExactConfig, PPOConfig
+from proxrl.config import ExactConfig, OnPolicyConfig
 
 __all__ = [
     "StepContext",
@@ -76,7 +76,7 @@ def advance_anchors(
     )
 
 
-def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterations: int) -> optax.Schedule:
+def learning_rate_schedule(cfg: OnPolicyConfig, steps_per_iteration: int, num_iterations: int) -> optax.Schedule:
     """lr_i = lr_0 * (1 - i / num_iterations) for every step of iteration i (baselines' annealing)."""
     if not cfg.anneal_lr:
         return optax.constant_schedule(cfg.learning_rate)
@@ -88,7 +88,7 @@ def learning_rate_schedule(cfg: PPOConfig, steps_per_iteration: int, num_iterati
     return schedule
 
 
-def make_optimizer(cfg: PPOConfig, schedule: optax.Schedule) -> optax.GradientTransformation:
+def make_optimizer(cfg: OnPolicyConfig, schedule: optax.Schedule) -> optax.GradientTransformation:
     """clip_by_global_norm -> Adam (or RMSprop, or identity for SGD) -> step size from ``schedule``."""
     if cfg.optimizer == "adam":
         scale = optax.scale_by_adam(b2=ADAM_B2, eps=cfg.adam_eps)
@@ -99,7 +99,7 @@ def make_optimizer(cfg: PPOConfig, schedule: optax.Schedule) -> optax.GradientTr
     return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), scale, optax.scale_by_learning_rate(schedule))
 
 
-def make_preconditioner(cfg: PPOConfig, schedule: optax.Schedule) -> px.exact.Preconditioner:
+def make_preconditioner(cfg: OnPolicyConfig, schedule: optax.Schedule) -> px.exact.Preconditioner:
     """The optimizer's own diagonal P for the exact update (Delta = -P * g for SGD):
     lr, lr / (sqrt(v) + eps) for RMSprop, lr / (sqrt(v_hat) + eps) for Adam."""
     if cfg.optimizer == "adam":

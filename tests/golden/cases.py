@@ -27,18 +27,16 @@ TIMING = ("charts/sps", "charts/time")
 
 def _cfg(**kw: Any) -> Any:
     from proxrl import ConstraintConfig, PPOConfig, TrainConfig
+    from proxrl.config import A2CConfig
 
     ppo = kw.pop("ppo", {})
     prox = kw.pop("proximity", None)
-    base = dict(
-        env="Hopper-v5",
-        algo="ppo",
-        total_steps=3 * 2 * 64,
-        num_envs=2,
-        ppo=PPOConfig(num_steps=64, num_minibatches=4, num_epochs=2, **ppo),
-        progress=False,
-        tensorboard=False,
-    )
+    algo = kw.pop("algo", "ppo")
+    base = dict(env="Hopper-v5", algo=algo, total_steps=3 * 2 * 64, num_envs=2, progress=False, tensorboard=False)
+    if algo.endswith("a2c"):  # recorded with proxrl 0.1, whose A2C read --ppo.*: the same values, now a2c.*
+        base["a2c"] = A2CConfig(num_steps=64, **ppo)
+    else:
+        base["ppo"] = PPOConfig(num_steps=64, num_minibatches=4, num_epochs=2, **ppo)
     if prox is not None:
         base["proximity"] = ConstraintConfig(**prox) if isinstance(prox, dict) else prox
     base.update(kw)
@@ -52,12 +50,13 @@ def _cases() -> dict[str, Callable[[], Any]]:
         "ppo_hopper": lambda: _cfg(),
         "pcppo_fast_hopper": lambda: _cfg(algo="pc-ppo", proximity=dict(k=0.5, decay=0.9)),
         "pcppo_exact_hopper": lambda: _cfg(
-            algo="pc-ppo", proximity=dict(k=0.5, decay=0.9, update="exact", exact=ExactConfig(noise=0.01))
+            algo="pc-ppo", proximity=dict(k=0.5, decay=0.9), update="exact", exact=ExactConfig(noise=0.01)
         ),
         "pcppo_exact_sgd": lambda: _cfg(
             algo="pc-ppo",
             ppo=dict(optimizer="sgd", learning_rate=0.01),
-            proximity=dict(statistic="mean_action", k=1.0, update="exact"),
+            proximity=dict(statistic="mean_action", k=1.0),
+            update="exact",
         ),
         "pcppo_multi_constraint": lambda: _cfg(
             algo="pc-ppo",
