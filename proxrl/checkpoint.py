@@ -1,15 +1,26 @@
-"""Checkpoints: msgpack (no pickle), written atomically (temporary file, fsync, rename).
+"""Checkpoints: msgpack (no pickle), checksummed, written atomically (temporary file, fsync, rename).
 
-A checkpoint is a msgpack map ``{"format", "version", "meta", "learner", "normalizer"}``; the
-learner is restored into a template of the right structure with ``flax.serialization``, so a
-foreign or corrupted file is rejected with :class:`CheckpointError`, never executed.
+A checkpoint file is a 48-byte header (``MAGIC``, the payload's length as 8 little-endian bytes and
+its SHA-256 digest) followed by the payload, a msgpack map ``{"format", "version", "meta", "learner",
+"normalizer", "loop"}``. The digest is checked before anything is decoded, so a truncated or
+bit-flipped file is named as such; the learner is restored into a template of the right structure
+with ``flax.serialization``, so a foreign file is rejected with :class:`CheckpointError`, never
+executed. Files of version 1 (plain msgpack, no header, no checksum) are still read.
+
+:func:`scan_checkpoints` walks a run's checkpoints newest first and reports the ones it has to skip
+(and why); :func:`set_aside` renames a bad file out of the way (checkpoints are never deleted, except
+by the rotation that keeps the ``keep`` newest).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,15 +28,37 @@ import flax.serialization as fser
 import jax
 import numpy as np
 
-__all__ = ["CheckpointError", "save_checkpoint", "load_checkpoint", "latest_checkpoint", "restore_learner"]
+__all__ = [
+    "CheckpointError",
+    "CheckpointSchedule",
+    "Skipped",
+    "save_checkpoint",
+    "load_checkpoint",
+    "latest_checkpoint",
+    "checkpoint_files",
+    "checkpoint_iteration",
+    "scan_checkpoints",
+    "set_aside",
+    "restore_learner",
+]
 
 FORMAT = "proxrl-checkpoint"
-VERSION = 1
+VERSION = 2
+MAGIC = b"PRXLCKP2"
+_HEADER = len(MAGIC) + 8 + 32
 _NAME = re.compile(r"^ckpt_(\d{8})\.msgpack$")
 
 
 class CheckpointError(ValueError):
-    """A checkpoint file is missing, truncated, corrupted, foreign or incompatible."""
+    """A checkpoint file is missing, truncated, corrupted, foreign or incompatible.
+
+    ``kind`` says which: ``"missing"``, ``"empty"``, ``"truncated"``, ``"corrupted"``, ``"foreign"``
+    (another run's or not a proxrl checkpoint), ``"incompatible"`` (another version, model or env) or
+    ``"none"`` (no usable checkpoint in a directory)."""
+
+    def __init__(self, message: str, kind: str = "incompatible") -> None:
+        super().__init__(message)
+        self.kind = kind
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -65,14 +98,17 @@ def save_checkpoint(
         "loop": {k: np.asarray(v) for k, v in (loop or {}).items()},
     }
     path = directory / f"ckpt_{iteration:08d}.msgpack"
-    atomic_write_bytes(path, fser.msgpack_serialize(payload))
+    body = fser.msgpack_serialize(payload)
+    header = MAGIC + len(body).to_bytes(8, "little") + hashlib.sha256(body).digest()
+    atomic_write_bytes(path, header + body)
     for old in sorted(p for p in directory.iterdir() if _NAME.match(p.name))[:-keep]:
         old.unlink(missing_ok=True)
     return path
 
 
 def latest_checkpoint(directory: Path) -> Path | None:
-    """The newest complete checkpoint in ``directory`` (or ``None``)."""
+    """The newest file named like a checkpoint in ``directory`` (or ``None``), not checked: see
+    :func:`scan_checkpoints` for the newest intact one."""
     directory = Path(directory)
     if not directory.is_dir():
         return None
@@ -80,29 +116,158 @@ def latest_checkpoint(directory: Path) -> Path | None:
     return found[-1] if found else None
 
 
+def checkpoint_files(directory: Path) -> list[Path]:
+    """The files named like checkpoints (``ckpt_<8 digits>.msgpack``) in ``directory``, oldest first."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    return sorted(p for p in directory.iterdir() if _NAME.match(p.name))
+
+
+def checkpoint_iteration(path: Path) -> int:
+    """The iteration in a checkpoint's file name."""
+    m = _NAME.match(Path(path).name)
+    if m is None:
+        raise CheckpointError(f"{path} is not named ckpt_<8 digits>.msgpack", "foreign")
+    return int(m.group(1))
+
+
+def _decode_payload(path: Path, data: bytes) -> Any:
+    """The msgpack payload of a checkpoint file's bytes, its integrity checked first (version 2)."""
+    if not data:
+        raise CheckpointError(f"checkpoint {path} is empty (0 bytes)", "empty")
+    head = data[: len(MAGIC)]
+    if head == MAGIC:
+        if len(data) < _HEADER:
+            raise CheckpointError(f"checkpoint {path} is truncated or corrupted: only {len(data)} bytes", "truncated")
+        size = int.from_bytes(data[len(MAGIC) : len(MAGIC) + 8], "little")
+        digest, body = data[len(MAGIC) + 8 : _HEADER], data[_HEADER:]
+        if len(body) < size:
+            raise CheckpointError(
+                f"checkpoint {path} is truncated or corrupted: it holds {len(body)} of the {size} payload bytes "
+                "its header announces",
+                "truncated",
+            )
+        if len(body) != size or hashlib.sha256(body).digest() != digest:
+            raise CheckpointError(
+                f"checkpoint {path} is corrupted: its SHA-256 checksum does not match its contents "
+                "(the file was altered on disk)",
+                "corrupted",
+            )
+    elif len(head) == len(MAGIC) and sum(bin(a ^ b).count("1") for a, b in zip(head, MAGIC, strict=True)) <= 8:
+        raise CheckpointError(f"checkpoint {path} is corrupted: its header is damaged", "corrupted")
+    elif len(data) > 1 and data[0] == 0x80 and 2 <= data[1] <= 5:  # pickle protocols 2-5
+        raise CheckpointError(f"{path} is a Python pickle, not a proxrl checkpoint (proxrl never unpickles)", "foreign")
+    else:
+        body = data  # version 1: plain msgpack, no checksum
+    try:
+        return fser.msgpack_restore(body)
+    except Exception as e:  # msgpack raises several types for truncated / garbage input
+        kind = "corrupted" if head == MAGIC else "foreign"
+        what = "is corrupted" if head == MAGIC else "is not a proxrl checkpoint (or is truncated or corrupted)"
+        raise CheckpointError(f"checkpoint {path} {what}: {type(e).__name__}: {e}", kind) from None
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read and check a checkpoint; returns ``{"meta", "learner" (raw state dict), "normalizer"}``."""
+    """Read and check a checkpoint; returns ``{"meta", "learner" (raw state dict), "normalizer", "loop"}``.
+
+    Raises :class:`CheckpointError` (with its ``kind``) for a missing, empty, truncated, corrupted
+    or foreign file."""
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
-    try:
-        payload = fser.msgpack_restore(path.read_bytes())
-    except Exception as e:  # msgpack raises several types for truncated / garbage input
-        raise CheckpointError(f"checkpoint {path} is truncated or corrupted ({type(e).__name__}: {e})") from None
+        raise CheckpointError(f"checkpoint {path} does not exist", "missing")
+    payload = _decode_payload(path, path.read_bytes())
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise CheckpointError(f"{path} is not a proxrl checkpoint")
-    if payload.get("version") != VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {payload.get('version')}, this proxrl reads {VERSION}")
+        raise CheckpointError(f"{path} is not a proxrl checkpoint", "foreign")
+    if payload.get("version") not in (1, VERSION):
+        raise CheckpointError(
+            f"{path} has checkpoint version {payload.get('version')}, this proxrl reads 1 and {VERSION}"
+        )
     try:
         meta = json.loads(payload["meta"])
     except (KeyError, TypeError, json.JSONDecodeError) as e:
-        raise CheckpointError(f"{path} has unreadable metadata ({e})") from None
+        raise CheckpointError(f"{path} has unreadable metadata ({e})", "corrupted") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{path} has unreadable metadata (not a JSON object)", "corrupted")
     for key in ("learner", "normalizer"):
         if not isinstance(payload.get(key), dict):
-            raise CheckpointError(f"{path} has no {key!r} section")
+            raise CheckpointError(f"{path} has no {key!r} section", "corrupted")
     # "loop" (rollout state for exact resume) is absent from checkpoints of proxrl before resume existed
     loop = payload.get("loop") if isinstance(payload.get("loop"), dict) else None
     return {"meta": meta, "learner": payload["learner"], "normalizer": payload["normalizer"], "loop": loop}
+
+
+@dataclass(frozen=True)
+class Skipped:
+    """A checkpoint file that :func:`scan_checkpoints` could not use, and why (the one-line error)."""
+
+    path: Path
+    reason: str
+    kind: str
+
+
+def scan_checkpoints(
+    directory: Path, check: Callable[[Path, dict[str, Any]], None] | None = None, first: bool = True
+) -> tuple[list[tuple[Path, dict[str, Any]]], list[Skipped]]:
+    """Load the checkpoints of ``directory`` newest first: ``(intact, skipped)``.
+
+    ``intact`` holds ``(path, checkpoint)`` pairs (only the newest when ``first``); ``skipped`` the
+    newer files that are empty, truncated, corrupted, not proxrl checkpoints, or whose content is of
+    another iteration than their name. ``check(path, checkpoint)`` may raise :class:`CheckpointError`
+    to refuse a checkpoint outright (a foreign run's): that error propagates. Nothing is renamed."""
+    intact: list[tuple[Path, dict[str, Any]]] = []
+    skipped: list[Skipped] = []
+    for path in reversed(checkpoint_files(directory)):
+        try:
+            ck = load_checkpoint(path)
+            held = ck["meta"].get("iteration")
+            if held != checkpoint_iteration(path):
+                raise CheckpointError(f"{path} is named iteration {checkpoint_iteration(path)} but holds {held}")
+        except CheckpointError as e:
+            skipped.append(Skipped(path, str(e), e.kind))
+            continue
+        if check is not None:
+            check(path, ck)
+        intact.append((path, ck))
+        if first:
+            break
+    return intact, skipped
+
+
+def set_aside(path: Path, why: str) -> Path:
+    """Rename ``path`` to ``<name>.<why>-<UTC time>`` beside it (never deleting it); returns the new path."""
+    path = Path(path)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    target = path.with_name(f"{path.name}.{why}-{stamp}")
+    n = 1
+    while target.exists():
+        target = path.with_name(f"{path.name}.{why}-{stamp}.{n}")
+        n += 1
+    os.replace(path, target)
+    return target
+
+
+class CheckpointSchedule:
+    """When the training loop writes a checkpoint: every ``every`` iterations (0: never by count),
+    whenever ``seconds`` of wall time have passed since the last one (0: never by time), at the last
+    iteration, and when a stop was requested (SIGINT/SIGTERM) at any moment of an iteration."""
+
+    def __init__(self, every: int, seconds: float, saved: int = 0, clock: Callable[[], float] = time.monotonic):
+        self.every, self.seconds, self.clock = every, seconds, clock
+        self.saved = saved
+        self._since = clock()
+
+    def due(self, iteration: int, final: bool, stopping: bool) -> bool:
+        """Whether ``iteration`` (1-based, just finished) should be checkpointed now."""
+        if iteration == self.saved:
+            return False
+        by_count = bool(self.every) and iteration % self.every == 0
+        by_time = bool(self.seconds) and self.clock() - self._since >= self.seconds
+        return final or stopping or by_count or by_time
+
+    def done(self, iteration: int) -> None:
+        """Record that ``iteration`` was checkpointed."""
+        self.saved, self._since = iteration, self.clock()
 
 
 def restore_learner(template: Any, state: Any, path: Path | str = "checkpoint") -> Any:

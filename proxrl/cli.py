@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -33,10 +34,13 @@ class EvalArgs:
 
 @dataclass
 class ResumeArgs:
-    """Continue a run from its latest checkpoint (bit-identical for MuJoCo and classic-control envs)."""
+    """Continue a run from its newest intact checkpoint (bit-identical for MuJoCo and classic-control envs)."""
 
     run_dir: Annotated[str, tyro.conf.Positional]
     """Run directory written by ``proxrl train``."""
+    checkpoint: str | None = None
+    """Resume from this checkpoint file of the run instead of the newest intact one (newer checkpoints are
+    renamed aside, never deleted)."""
 
 
 @dataclass
@@ -140,10 +144,10 @@ def _plot(args: PlotArgs) -> int:
     return 0
 
 
-def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
+def _train(cfg: TrainConfig, resume_dir: str | None = None, checkpoint: str | None = None) -> int:
     from proxrl.train import resume, train
 
-    result = resume(resume_dir) if resume_dir else train(cfg)
+    result = resume(resume_dir, checkpoint=checkpoint) if resume_dir else train(cfg)
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)
@@ -180,6 +184,10 @@ def _eval(args: EvalArgs) -> int:
     return 0
 
 
+def _one_line_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    print(f"proxrl: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``proxrl`` command."""
     cmd = tyro.extras.subcommand_cli_from_dict(
@@ -196,11 +204,12 @@ def main(argv: list[str] | None = None) -> int:
         prog="proxrl",
         description="proxrl: proximity-constrained reinforcement learning",
     )
+    shown, warnings.showwarning = warnings.showwarning, _one_line_warning
     try:
         if isinstance(cmd, TrainConfig):
             return _train(cmd)
         if isinstance(cmd, ResumeArgs):
-            return _train(TrainConfig(), cmd.run_dir)
+            return _train(TrainConfig(), cmd.run_dir, cmd.checkpoint)
         if isinstance(cmd, ReproduceArgs):
             return _reproduce(cmd)
         if isinstance(cmd, PlotArgs):
@@ -213,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError, RenderUnavailable) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

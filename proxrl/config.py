@@ -193,7 +193,10 @@ class TrainConfig:
     clip_reward: float = 10.0
     """Clip scaled rewards to [-clip_reward, clip_reward]."""
     checkpoint_every: int = 50
-    """Write a checkpoint every N iterations (and at the end); 0 only at the end."""
+    """Write a checkpoint every N iterations (and at the end, and on SIGINT/SIGTERM); 0: not by count."""
+    checkpoint_seconds: float = 120.0
+    """Also write a checkpoint whenever this many seconds of wall time have passed since the last one, so
+    that a killed run loses at most that much work however long its iterations; 0: not by time."""
     keep_checkpoints: int = 3
     """Number of most recent checkpoints kept."""
     nonfinite: Literal["stop", "skip"] = "stop"
@@ -367,6 +370,13 @@ def validate(cfg: TrainConfig) -> None:
     _positive("clip_reward", cfg.clip_reward)
     if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
         raise ConfigError("checkpoint_every", cfg.checkpoint_every, "must be an integer >= 0")
+    if (
+        isinstance(cfg.checkpoint_seconds, bool)
+        or not isinstance(cfg.checkpoint_seconds, int | float)
+        or not math.isfinite(cfg.checkpoint_seconds)
+        or cfg.checkpoint_seconds < 0
+    ):
+        raise ConfigError("checkpoint_seconds", cfg.checkpoint_seconds, "must be a finite number of seconds >= 0")
     _positive("keep_checkpoints", cfg.keep_checkpoints, integer=True)
     _choice("nonfinite", cfg.nonfinite, ("stop", "skip"))
     for i, c in enumerate(cfg.constraints()):

@@ -30,11 +30,13 @@ from proxrl._jax_setup import configure_jax
 from proxrl.algos import algorithm
 from proxrl.checkpoint import (
     CheckpointError,
+    CheckpointSchedule,
     atomic_write_bytes,
     latest_checkpoint,
     load_checkpoint,
     restore_learner,
     save_checkpoint,
+    scan_checkpoints,
 )
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import Normalizer, make_vec_env
@@ -43,6 +45,7 @@ from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
 from proxrl.proximity import build_constraints, init_constraint_states
 from proxrl.rollout import Collector, ModelError
+from proxrl.rundir import choose_checkpoints, new_run_id, read_run_config, run_id_of
 from proxrl.updates import StepContext, make_optimizer
 from proxrl.updates.common import learning_rate_schedule
 
@@ -114,14 +117,16 @@ def train(
     cfg: TrainConfig,
     callback: Callable[[int, dict[str, float]], None] | None = None,
     resume: bool = False,
+    checkpoint: Path | str | None = None,
 ) -> Result:
     """Train ``cfg.algo`` on ``cfg.env``; returns the final learner state and per-iteration metrics.
 
     With ``cfg.run_dir`` set, writes ``config.json``, ``metrics.csv``, TensorBoard events under
     ``tb/`` and checkpoints under ``checkpoints/``; ``resume=True`` continues the run in
-    ``cfg.run_dir`` exactly from its latest checkpoint. ``callback(iteration, metrics)`` runs after
+    ``cfg.run_dir`` exactly from its newest intact checkpoint (or ``checkpoint``, see
+    :func:`proxrl.rundir.choose_checkpoints`). ``callback(iteration, metrics)`` runs after
     every iteration (once per seed, with ``metrics["seed"]``, when ``cfg.num_seeds > 1``).
-    SIGINT/SIGTERM stop the run after the current iteration with a final checkpoint
+    SIGINT/SIGTERM, at any moment, stop the run after the current iteration with a checkpoint of it
     (``Result.interrupted``).
 
     ``cfg.num_seeds > 1`` trains that many seeds in this process; each seed is a run of its own in
@@ -139,27 +144,31 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes)
-    try:
-        with _StopOnSignal() as stop:
-            return _train(cfg, envs, callback, resume, stop)
-    finally:
-        envs.close()
+    with _StopOnSignal() as stop:  # from before the envs start, so that no signal goes unanswered
+        envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes)
+        try:
+            return _train(cfg, envs, callback, resume, stop, checkpoint)
+        finally:
+            envs.close()
 
 
-def resume(run_dir: Path | str, callback: Callable[[int, dict[str, float]], None] | None = None) -> Result:
-    """Continue the run (or group of seeds) in ``run_dir`` from its latest checkpoint, bit-identically
-    where envs allow."""
+def resume(
+    run_dir: Path | str,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+    checkpoint: Path | str | None = None,
+) -> Result:
+    """Continue the run (or group of seeds) in ``run_dir`` from its newest intact checkpoint (or from
+    ``checkpoint``), bit-identically where envs allow. Damaged newer files are renamed aside and named
+    in a :class:`proxrl.rundir.CheckpointFallback` warning; another run's checkpoint is refused."""
     group = Path(run_dir) / GROUP_FILE
     if group.exists():
+        if checkpoint is not None:
+            raise ConfigError("checkpoint", str(checkpoint), "applies to one run; a group of seeds resumes together")
         cfg = from_dict(json.loads(group.read_text())["config"])
     else:
-        path = latest_checkpoint(Path(run_dir) / "checkpoints")
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {Path(run_dir) / 'checkpoints'}")
-        cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+        cfg = from_dict(read_run_config(Path(run_dir), Path(checkpoint) if checkpoint is not None else None))
     cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
-    return train(cfg, callback, resume=True)
+    return train(cfg, callback, resume=True, checkpoint=checkpoint)
 
 
 GROUP_FILE = "group.json"
@@ -185,25 +194,14 @@ def _holds_run(run_dir: Path) -> bool:
     return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
 
 
-def _checkpoint_iterations(directory: Path) -> set[int]:
-    if not directory.is_dir():
-        return set()
-    return {int(p.name[5:13]) for p in directory.glob("ckpt_*.msgpack") if p.name[5:13].isdigit()}
-
-
-def _resume_checkpoints(members: list[TrainConfig]) -> list[Path]:
-    """Each seed's checkpoint of the latest iteration that every seed of the group has on disk."""
-    dirs = [Path(m.run_dir) / "checkpoints" for m in members]
-    if len(dirs) == 1:
-        path = latest_checkpoint(dirs[0])
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {dirs[0]}")
-        return [path]
-    common = set.intersection(*(_checkpoint_iterations(d) for d in dirs))
-    if not common:
-        raise CheckpointError(f"the seeds in {Path(members[0].run_dir).parent} have no checkpoint iteration in common")
-    it = max(common)
-    return [d / f"ckpt_{it:08d}.msgpack" for d in dirs]
+def _resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None = None) -> list[Path]:
+    """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
+    latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
+    cfg = members[0]
+    every = f"every {cfg.checkpoint_every} iterations" if cfg.checkpoint_every else "at the end"
+    if cfg.checkpoint_seconds:
+        every += f" and every {cfg.checkpoint_seconds:g} s"
+    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
 
 
 class _StopOnSignal:
@@ -237,7 +235,14 @@ def _unstack(tree: Any, s: int, num_seeds: int) -> Any:
     return tree if num_seeds == 1 else jax.tree.map(lambda x: x[s], tree)
 
 
-def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
+def _train(
+    cfg: TrainConfig,
+    envs: Any,
+    callback: Callable | None,
+    resume: bool,
+    stop: _StopOnSignal,
+    explicit: Path | str | None = None,
+) -> Result:
     S = cfg.num_seeds
     members = seed_configs(cfg)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
@@ -252,7 +257,11 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
     versions = _versions()
     spaces = {"obs_space": str(obs_space), "act_space": str(act_space)}
-    metas = [{"config": to_dict(m), "versions": versions} | spaces for m in members]
+    run_ids = [run_id_of(d) if resume else new_run_id() for d in run_dirs] if run_dirs[0] else [None] * S
+    metas = [
+        {"config": to_dict(m), "versions": versions} | spaces | {"run_id": i}
+        for m, i in zip(members, run_ids, strict=True)
+    ]
     rollout_keys = [jax.random.fold_in(jax.random.PRNGKey(m.seed), 1) for m in members]
     recent: deque[float] = deque(maxlen=20)
     histories: list[list[dict[str, float]]] = [[] for _ in members]
@@ -260,7 +269,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
 
     raw = collector.reset([m.seed for m in members])
     if resume:
-        paths = _resume_checkpoints(members)
+        paths = _resume_checkpoints(members, explicit)
         cks = [load_checkpoint(p) for p in paths]
         loops, env_states, learners = [], [], []
         for s, (path, ck) in enumerate(zip(paths, cks, strict=True)):
@@ -308,6 +317,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             )
 
     start = time.perf_counter() - elapsed_before
+    schedule = CheckpointSchedule(cfg.checkpoint_every, cfg.checkpoint_seconds, start_iteration)
     progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
     interrupted = False
     T, E = cfg.ppo.num_steps, cfg.num_envs
@@ -346,12 +356,17 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
                     loggers[s].log(global_step, row)
                 rows.append(row if S == 1 else row | {"seed": members[s].seed})
             recent.extend(r for rets in ep_returns for r in rets)
-            if loggers and (last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0)):
+            if loggers and schedule.due(it + 1, last, stop.requested):
                 checkpoint(it + 1)
+                schedule.done(it + 1)
             progress.update(global_step, S * global_step / elapsed, float(np.mean(recent)) if recent else math.nan)
             for row in rows if callback is not None else ():
                 callback(it, row)
             if stop.requested and not last:
+                # a signal that came after the decision above (progress update, callback) still checkpoints
+                if loggers and schedule.due(it + 1, last, stop.requested):
+                    checkpoint(it + 1)
+                    schedule.done(it + 1)
                 interrupted = True
                 break
     finally:
@@ -426,12 +441,18 @@ class _Progress:
 
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
-    """Load the latest checkpoint of a run: (config, model, learner, normalizer, meta)."""
+    """Load the newest intact checkpoint of a run: (config, model, learner, normalizer, meta)."""
     run_dir = Path(run_dir)
-    path = latest_checkpoint(run_dir / "checkpoints")
-    if path is None:
-        raise CheckpointError(f"no checkpoint found in {run_dir / 'checkpoints'}")
-    ck = load_checkpoint(path)
+    intact, skipped = scan_checkpoints(run_dir / "checkpoints")
+    if not intact:
+        why = "; ".join(f"{s.path.name}: {s.reason}" for s in skipped) or "none was written"
+        raise CheckpointError(f"no intact checkpoint in {run_dir / 'checkpoints'} ({why})", "none")
+    path, ck = intact[0]
+    if skipped:
+        warnings.warn(
+            f"using {path}, the newest intact checkpoint; skipped " + "; ".join(s.reason for s in skipped),
+            stacklevel=2,
+        )
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
     envs = make_vec_env(cfg.env, 1, cfg.env_backend)

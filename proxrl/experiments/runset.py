@@ -19,7 +19,7 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
-from proxrl.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
+from proxrl.checkpoint import CheckpointError, scan_checkpoints
 from proxrl.config import TrainConfig, from_dict, to_dict
 
 __all__ = ["Unit", "unit_status", "run_units"]
@@ -27,7 +27,7 @@ __all__ = ["Unit", "unit_status", "run_units"]
 INTERRUPTED = 130  # exit status of a unit stopped by SIGINT/SIGTERM after writing its checkpoint
 
 # fields that do not change what a run computes
-_NEUTRAL = ("run_dir", "progress", "tensorboard", "checkpoint_every", "keep_checkpoints")
+_NEUTRAL = ("run_dir", "progress", "tensorboard", "checkpoint_every", "checkpoint_seconds", "keep_checkpoints")
 
 
 @dataclass(frozen=True)
@@ -52,13 +52,13 @@ def _same_run(saved: dict, config: TrainConfig) -> bool:
 
 def unit_status(unit: Unit) -> str:
     """'done', 'partial' (resumable checkpoint) or 'new'."""
-    path = latest_checkpoint(unit.run_dir / "checkpoints")
-    if path is None:
-        return "new"
     try:
-        meta = load_checkpoint(path)["meta"]
+        intact, _ = scan_checkpoints(unit.run_dir / "checkpoints")  # damaged newer files: resume falls back
     except CheckpointError:
         return "new"
+    if not intact:
+        return "new"
+    meta = intact[0][1]["meta"]
     if not _same_run(meta["config"], unit.config):
         return "new"
     return "done" if meta["iteration"] >= unit.config.num_iterations else "partial"

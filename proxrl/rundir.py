@@ -1,0 +1,240 @@
+"""A run directory's identity and the choice of the checkpoint a resume starts from.
+
+``config.json`` is written once, when a run is created, with a fresh ``run_id``; every checkpoint
+of the run carries the same id in its metadata. Resume:
+
+- refuses a checkpoint of another run (a different ``run_id``), naming both runs;
+- falls back from an empty, truncated, corrupted or unreadable newer file to the newest intact
+  checkpoint, says which one it uses and which it skipped (and why), and renames the skipped
+  files aside (``<name>.corrupt-<time>``), never deleting them;
+- with an explicit checkpoint (``proxrl resume RUN_DIR --checkpoint PATH``) uses that one, and
+  renames the newer checkpoints of the run aside (``<name>.superseded-<time>``);
+- refuses a run directory without ``config.json`` unless a checkpoint is named explicitly (then
+  ``config.json`` is rewritten from it), and otherwise says what the directory holds and how to
+  start again.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import uuid
+import warnings
+from pathlib import Path
+from typing import Any
+
+from proxrl.checkpoint import (
+    CheckpointError,
+    Skipped,
+    atomic_write_bytes,
+    checkpoint_files,
+    checkpoint_iteration,
+    load_checkpoint,
+    scan_checkpoints,
+    set_aside,
+)
+
+__all__ = [
+    "CONFIG_FILE",
+    "CheckpointFallback",
+    "new_run_id",
+    "read_run_config",
+    "run_id_of",
+    "choose_checkpoints",
+    "describe_run_dir",
+]
+
+CONFIG_FILE = "config.json"
+
+_META_KEYS = ("config", "versions", "obs_space", "act_space", "run_id")
+
+
+class CheckpointFallback(UserWarning):
+    """Resume skipped newer checkpoint files (they were renamed aside) and used an older intact one."""
+
+
+def new_run_id() -> str:
+    """A fresh run id (32 hex digits)."""
+    return uuid.uuid4().hex
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path} is unreadable ({e}); restore it from a copy of the run", "corrupted") from None
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise CheckpointError(f"{path} holds no run config; restore it from a copy of the run", "corrupted")
+    return data
+
+
+def run_id_of(run_dir: Path) -> str | None:
+    """The run id in ``run_dir/config.json`` (``None`` for runs of a proxrl without run ids)."""
+    path = Path(run_dir) / CONFIG_FILE
+    if not path.exists():
+        return None
+    rid = _read_json(path).get("run_id")
+    return rid if isinstance(rid, str) else None
+
+
+def read_run_config(run_dir: Path, explicit: Path | None = None) -> dict[str, Any]:
+    """The config dict of the run in ``run_dir`` (from ``config.json``).
+
+    Without ``config.json``, an explicit checkpoint supplies it (and ``config.json`` is rewritten from
+    that checkpoint's metadata); else :class:`CheckpointError` says what the directory holds."""
+    run_dir = Path(run_dir)
+    path = run_dir / CONFIG_FILE
+    if path.exists():
+        return _read_json(path)["config"]
+    if explicit is not None:
+        meta = load_checkpoint(explicit)["meta"]
+        if not isinstance(meta.get("config"), dict):
+            raise CheckpointError(f"{explicit} holds no run config; it cannot recreate {path}", "corrupted")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        saved = {k: meta[k] for k in _META_KEYS if k in meta}
+        atomic_write_bytes(path, (json.dumps(saved, indent=2) + "\n").encode())
+        warnings.warn(f"{path} was missing; rewritten from {explicit}", CheckpointFallback, stacklevel=3)
+        return meta["config"]
+    if not run_dir.is_dir():
+        raise CheckpointError(f"{run_dir} does not exist; start a run there with `proxrl train --run-dir DIR`", "none")
+    intact, _ = scan_checkpoints(run_dir / "checkpoints")
+    if intact:
+        raise CheckpointError(
+            f"{path} is missing (it names the run: its config and run id); restore it, or resume from a "
+            f"checkpoint you trust with --checkpoint {intact[0][0]} (config.json is then rewritten from it)",
+            "none",
+        )
+    raise CheckpointError(describe_run_dir(run_dir, "there is nothing to resume"), "none")
+
+
+def _env_of(meta: dict[str, Any]) -> str:
+    cfg = meta.get("config")
+    return str(cfg.get("env")) if isinstance(cfg, dict) else "unknown env"
+
+
+def _refuse_foreign(run_dir: Path, run_id: str | None, env: str) -> Any:
+    def check(path: Path, ck: dict[str, Any]) -> None:
+        theirs = ck["meta"].get("run_id")
+        if run_id is not None and theirs != run_id:
+            raise CheckpointError(
+                f"{path} belongs to run {theirs or '(none: an older proxrl)'} ({_env_of(ck['meta'])}), not to the "
+                f"run of {Path(run_dir) / CONFIG_FILE}, run {run_id} ({env}); move that file out of the run "
+                "directory (resume never uses another run's checkpoint)",
+                "foreign",
+            )
+
+    return check
+
+
+def _metrics_rows(path: Path) -> int:
+    try:
+        with open(path, newline="") as fh:
+            return sum(1 for _ in csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return 0
+
+
+def describe_run_dir(run_dir: Path, why: str, skipped: list[Skipped] | None = None, every: str = "") -> str:
+    """One line: ``why``, what ``run_dir`` holds, and how to start again."""
+    run_dir = Path(run_dir)
+    held = []
+    cfg_path = run_dir / CONFIG_FILE
+    if cfg_path.exists():
+        try:
+            cfg = _read_json(cfg_path)["config"]
+            held.append(f"config.json ({cfg.get('env')}, {cfg.get('algo')})")
+        except CheckpointError:
+            held.append("an unreadable config.json")
+    else:
+        held.append("no config.json")
+    metrics = run_dir / "metrics.csv"
+    held.append(f"metrics.csv with {_metrics_rows(metrics)} row(s)" if metrics.exists() else "no metrics.csv")
+    if skipped:
+        held.append("unusable checkpoints: " + "; ".join(f"{s.path.name} ({s.reason})" for s in skipped))
+    else:
+        held.append("no checkpoint")
+    aside = sorted(p.name for p in (run_dir / "checkpoints").glob("ckpt_*.msgpack.*")) if run_dir.is_dir() else []
+    if aside:
+        held.append(f"files set aside earlier: {', '.join(aside)}")
+    when = f" (checkpoints are written {every})" if every else ""
+    return (
+        f"no checkpoint to resume in {run_dir}: {why}{when}. It holds {', '.join(held)}. "
+        f"Start the run again with the same `proxrl train` command and a new --run-dir (or move {run_dir} aside)"
+    )
+
+
+def choose_checkpoints(run_dirs: list[Path], explicit: Path | str | None = None, every: str = "") -> list[Path]:
+    """The checkpoint each run of ``run_dirs`` resumes from (one run, or the seeds of a group).
+
+    One run: its newest intact checkpoint, or ``explicit``. A group: each seed's checkpoint of the
+    latest iteration every seed has intact. Skipped (damaged) files newer than the one chosen are
+    renamed aside and named in one :class:`CheckpointFallback` warning; another run's checkpoint is
+    refused (:class:`CheckpointError`, kind ``"foreign"``). ``every`` says when checkpoints are written,
+    for the message of a directory with none."""
+    run_dirs = [Path(d) for d in run_dirs]
+    ids = [run_id_of(d) for d in run_dirs]
+    envs = [_env_of(_read_json(d / CONFIG_FILE)) if (d / CONFIG_FILE).exists() else "unknown env" for d in run_dirs]
+    checks = [_refuse_foreign(d, i, e) for d, i, e in zip(run_dirs, ids, envs, strict=True)]
+    if explicit is not None:
+        if len(run_dirs) != 1:
+            raise CheckpointError(
+                "--checkpoint picks one run's checkpoint; a group of seeds resumes from the latest iteration all "
+                "its seeds have (resume a seed's own directory to pick one)",
+                "none",
+            )
+        return [_use_explicit(run_dirs[0], Path(explicit), checks[0])]
+    if len(run_dirs) == 1:
+        d = run_dirs[0]
+        intact, skipped = scan_checkpoints(d / "checkpoints", checks[0])
+        if not intact:
+            why = "no checkpoint is intact" if skipped else "the run stopped before its first checkpoint"
+            raise CheckpointError(describe_run_dir(d, why, skipped, every), "none")
+        chosen = intact[0][0]
+        _set_aside_and_warn(chosen, skipped)
+        return [chosen]
+    scans = [scan_checkpoints(d / "checkpoints", c, first=False) for d, c in zip(run_dirs, checks, strict=True)]
+    sets = [{checkpoint_iteration(p) for p, _ in intact} for intact, _ in scans]
+    common = set.intersection(*sets)
+    if not common:
+        raise CheckpointError(
+            f"the seeds in {run_dirs[0].parent} have no intact checkpoint iteration in common"
+            + "".join(f"; skipped {s.path} ({s.reason})" for _, sk in scans for s in sk),
+            "none",
+        )
+    it = max(common)
+    chosen = [d / "checkpoints" / f"ckpt_{it:08d}.msgpack" for d in run_dirs]
+    for path, (_, skipped) in zip(chosen, scans, strict=True):
+        _set_aside_and_warn(path, [s for s in skipped if checkpoint_iteration(s.path) > it])
+    return chosen
+
+
+def _set_aside_and_warn(chosen: Path, skipped: list[Skipped]) -> None:
+    if not skipped:
+        return
+    parts = [f"{s.path.name} ({s.reason}), renamed to {set_aside(s.path, 'corrupt').name}" for s in skipped]
+    warnings.warn(
+        f"resuming from {chosen} (iteration {checkpoint_iteration(chosen)}), the newest intact checkpoint; "
+        f"skipped {'; '.join(parts)}",
+        CheckpointFallback,
+        stacklevel=4,
+    )
+
+
+def _use_explicit(run_dir: Path, path: Path, check: Any) -> Path:
+    ck = load_checkpoint(path)  # a damaged explicit checkpoint is an error, not a fallback
+    check(path, ck)
+    directory = run_dir / "checkpoints"
+    try:
+        iteration = int(ck["meta"]["iteration"])
+    except (KeyError, TypeError, ValueError):
+        raise CheckpointError(f"{path} records no iteration", "corrupted") from None
+    newer = [p for p in checkpoint_files(directory) if checkpoint_iteration(p) > iteration]
+    if newer:
+        moved = [f"{p.name} -> {set_aside(p, 'superseded').name}" for p in newer]
+        warnings.warn(
+            f"resuming from {path} (iteration {iteration}) as asked; the newer checkpoints were renamed aside: "
+            + ", ".join(moved),
+            CheckpointFallback,
+            stacklevel=4,
+        )
+    return path
