@@ -220,14 +220,16 @@ def scan_checkpoints(
     for path in reversed(checkpoint_files(directory)):
         try:
             ck = load_checkpoint(path)
-            held = ck["meta"].get("iteration")
-            if held != checkpoint_iteration(path):
-                raise CheckpointError(f"{path} is named iteration {checkpoint_iteration(path)} but holds {held}")
         except CheckpointError as e:
             skipped.append(Skipped(path, str(e), e.kind))
             continue
         if check is not None:
-            check(path, ck)
+            check(path, ck)  # another run's checkpoint is refused, not skipped
+        held = ck["meta"].get("iteration")
+        if held != checkpoint_iteration(path):
+            reason = f"{path} is named iteration {checkpoint_iteration(path)} but holds iteration {held}"
+            skipped.append(Skipped(path, reason, "corrupted"))
+            continue
         intact.append((path, ck))
         if first:
             break

@@ -150,7 +150,7 @@ def describe_run_dir(run_dir: Path, why: str, skipped: list[Skipped] | None = No
     metrics = run_dir / "metrics.csv"
     held.append(f"metrics.csv with {_metrics_rows(metrics)} row(s)" if metrics.exists() else "no metrics.csv")
     if skipped:
-        held.append("unusable checkpoints: " + "; ".join(f"{s.path.name} ({s.reason})" for s in skipped))
+        held.append("unusable checkpoints: " + "; ".join(f"{s.path.name} ({_short(s)})" for s in skipped))
     else:
         held.append("no checkpoint")
     aside = sorted(p.name for p in (run_dir / "checkpoints").glob("ckpt_*.msgpack.*")) if run_dir.is_dir() else []
@@ -208,10 +208,14 @@ def choose_checkpoints(run_dirs: list[Path], explicit: Path | str | None = None,
     return chosen
 
 
+def _short(s: Skipped) -> str:
+    return s.reason.replace(f"checkpoint {s.path} ", "").replace(f"{s.path} ", "")
+
+
 def _set_aside_and_warn(chosen: Path, skipped: list[Skipped]) -> None:
     if not skipped:
         return
-    parts = [f"{s.path.name} ({s.reason}), renamed to {set_aside(s.path, 'corrupt').name}" for s in skipped]
+    parts = [f"{s.path.name} ({_short(s)}), renamed to {set_aside(s.path, 'corrupt').name}" for s in skipped]
     warnings.warn(
         f"resuming from {chosen} (iteration {checkpoint_iteration(chosen)}), the newest intact checkpoint; "
         f"skipped {'; '.join(parts)}",
