@@ -147,7 +147,7 @@ def _plot(args: PlotArgs) -> int:
 def _train(cfg: TrainConfig, resume_dir: str | None = None, checkpoint: str | None = None) -> int:
     from proxrl.train import resume, train
 
-    result = resume(resume_dir, checkpoint=checkpoint) if resume_dir else train(cfg)
+    result = resume(resume_dir, checkpoint=checkpoint) if resume_dir is not None else train(cfg)
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)

@@ -9,6 +9,7 @@ import gymnasium as gym
 import jax
 import numpy as np
 
+from proxrl.config import ConfigError
 from proxrl.train import configure_jax, load_run
 
 __all__ = ["evaluate", "RenderUnavailable"]
@@ -28,6 +29,8 @@ def evaluate(
     run_dir: Path, episodes: int = 10, seed: int = 12345, video: bool = False
 ) -> tuple[list[float], str | None]:
     """Run ``episodes`` deterministic episodes; returns their returns and the video folder (or None)."""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ConfigError("episodes", episodes, "must be a positive integer")
     configure_jax()
     cfg, model, learner, normalizer, _ = load_run(run_dir)
     env = gym.make(cfg.env, render_mode="rgb_array" if video else None)

@@ -160,6 +160,8 @@ def resume(
     """Continue the run (or group of seeds) in ``run_dir`` from its newest intact checkpoint (or from
     ``checkpoint``), bit-identically where envs allow. Damaged newer files are renamed aside and named
     in a :class:`proxrl.rundir.CheckpointFallback` warning; another run's checkpoint is refused."""
+    if not str(run_dir):
+        raise ConfigError("run_dir", str(run_dir), "must name the run directory to resume")
     group = Path(run_dir) / GROUP_FILE
     if group.exists():
         if checkpoint is not None:
@@ -198,7 +200,8 @@ def _resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None 
     """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
     latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
     cfg = members[0]
-    every = f"every {cfg.checkpoint_every} iterations" if cfg.checkpoint_every else "at the end"
+    n = cfg.checkpoint_every
+    every = f"every {n} iteration{'s' if n > 1 else ''}" if n else "at the end"
     if cfg.checkpoint_seconds:
         every += f" and every {cfg.checkpoint_seconds:g} s"
     return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
@@ -402,6 +405,13 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
     # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
     complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
     kept = [r for r in complete if int(r["iteration"]) <= iteration]
+    if len(kept) < len(rows):
+        torn = len(rows) - len(complete)
+        warnings.warn(
+            f"{path}: dropped {len(rows) - len(kept)} row(s) written after the checkpoint of iteration {iteration}"
+            + (f" ({torn} torn by a kill mid-write)" if torn else ""),
+            stacklevel=3,
+        )
     if header is not None:
         buf = io.StringIO()
         w = csv.writer(buf)

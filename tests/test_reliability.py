@@ -6,6 +6,7 @@ import os
 import random
 import shutil
 import signal
+import sys
 
 import pytest
 
@@ -223,3 +224,27 @@ def test_no_checkpoint_message_says_what_the_run_dir_holds_and_how_to_start_agai
     assert "config.json (InvertedPendulum-v5, ppo), metrics.csv with 1 row(s), no checkpoint" in msg
     assert "Start the run again with the same `proxrl train` command and a new --run-dir" in msg
     assert "\n" not in msg
+
+
+def test_a_group_of_seeds_falls_back_to_the_latest_iteration_every_seed_has_intact(tmp_path):
+    cfg = _tiny(tmp_path / "g", iterations=3, num_seeds=2, checkpoint_every=1)
+    train(cfg)
+    before = [_rows(tmp_path / "g" / f"seed{s}") for s in (0, 1)]
+    _flip_bits(_ckpt(tmp_path / "g" / "seed1", 3), 8, random.Random(1))
+    with pytest.warns(CheckpointFallback, match=r"seed1/checkpoints/ckpt_00000002.*skipped ckpt_00000003.*corrupted"):
+        result = resume(tmp_path / "g")
+    assert [len(m.metrics) for m in result.members] == [3, 3]
+    assert [_rows(tmp_path / "g" / f"seed{s}") for s in (0, 1)] == before
+
+
+def test_cli_refuses_an_empty_resume_dir_and_a_non_positive_episode_count(finished, monkeypatch, capsys):
+    # found by the CLI fuzz of bench/reliability.py: `proxrl resume ""` trained a default 1M-step run, and
+    # `proxrl eval RUN --episodes 0` printed "return nan"
+    def no_training(*args, **kwargs):
+        raise AssertionError("a fresh training run started")
+
+    monkeypatch.setattr(sys.modules["proxrl.train"], "train", no_training)
+    assert main(["resume", ""]) == 2
+    assert main(["eval", str(finished), "--episodes", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "run_dir='' is invalid" in err and "episodes=0 is invalid: must be a positive integer" in err
