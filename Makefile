@@ -1,35 +1,62 @@
 # Two commands for a fresh machine: `make run` and `make test`.
+#   make run   installs the core only (pip install -e .: JAX, Flax, Gymnasium + MuJoCo, ...; about 1.1 GB)
+#   make test  installs what the test suite and the docs build need (.[test]: the core plus pytest, ruff, Ray,
+#              EnvPool, MJX, W&B and MkDocs; about 2.5 GB)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+CORE_STAMP := $(VENV)/.installed-core
+TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: run test setup lint format bench clean
+.PHONY: run test setup setup-test lint format docs docs-serve bench clean
 
-$(BIN)/proxrl: pyproject.toml
+$(BIN)/python:
+	@echo ">> creating the virtual environment $(VENV) ($(PYTHON) -m venv)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --upgrade pip -q
-	$(BIN)/pip install -q -e ".[dev,ray,envpool,mjx]"
-	touch $(BIN)/proxrl
+	@$(BIN)/pip install --upgrade pip -q
 
-setup: $(BIN)/proxrl
+$(CORE_STAMP): pyproject.toml | $(BIN)/python
+	@echo ">> installing proxrl and its core dependencies (JAX, Flax, Optax, Gymnasium + MuJoCo, ...):"
+	@echo ">> about 1.1 GB; 2-5 minutes on a 2-core machine with a fast connection, once"
+	$(BIN)/pip install --progress-bar off -e .
+	@touch $@
+
+$(TEST_STAMP): pyproject.toml | $(BIN)/python
+	@echo ">> installing proxrl with the test extras (.[test]: pytest, ruff, hypothesis, Ray, EnvPool, MJX, W&B, MkDocs):"
+	@echo ">> about 2.5 GB; 4-8 minutes on a 2-core machine with a fast connection, once"
+	$(BIN)/pip install --progress-bar off -e ".[test]"
+	@touch $@ $(CORE_STAMP)
+
+setup: $(CORE_STAMP)
+
+setup-test: $(TEST_STAMP)
 
 RUN_DIR ?= runs/pc-ppo-hopper
 
 ## Train PC-PPO on Hopper-v5 with the defaults (1M steps) into $(RUN_DIR); run again to resume it.
+## Ctrl-C writes a checkpoint and ends (exit status 0: the run is resumable, not failed).
 run: setup
 	@if [ -d $(RUN_DIR)/checkpoints ] && ls $(RUN_DIR)/checkpoints/ckpt_*.msgpack >/dev/null 2>&1; then \
 		$(BIN)/proxrl resume $(RUN_DIR); \
 	else \
 		$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir $(RUN_DIR); \
-	fi
+	fi; rc=$$?; if [ $$rc -eq 130 ]; then exit 0; fi; exit $$rc
 
-## Lint (ruff) and run the test suite.
-test: setup
+## Lint (ruff), build the docs (strict) and run the test suite.
+test: setup-test
 	$(BIN)/ruff check proxrl tests bench experiments examples
 	$(BIN)/ruff format --check proxrl tests bench experiments examples
+	$(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site
 	$(BIN)/pytest -q
 
-format: setup
+## Build the documentation site into site/ (MkDocs, strict: a broken link or reference fails).
+docs: setup-test
+	$(BIN)/mkdocs build --strict --site-dir site
+
+docs-serve: setup-test
+	$(BIN)/mkdocs serve
+
+format: setup-test
 	$(BIN)/ruff format proxrl tests bench experiments examples
 	$(BIN)/ruff check --fix proxrl tests bench experiments examples
 
@@ -37,4 +64,4 @@ bench: setup
 	$(BIN)/python bench/run.py
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .ruff_cache
+	rm -rf $(VENV) runs site .pytest_cache .ruff_cache
