@@ -21,6 +21,8 @@ _LAZY = {
     "PPOConfig": "proxrl.config",
     "TrainConfig": "proxrl.config",
     "Result": "proxrl.train",
+    "Policy": "proxrl.policy",
+    "load": "proxrl.policy",
 }
 
 __all__ = [
@@ -33,6 +35,8 @@ __all__ = [
     "TrainConfig",
     "__version__",
     "train",
+    "Policy",
+    "load",
 ]
 
 

@@ -1,20 +1,44 @@
-"""Command line: ``proxrl train``, ``proxrl resume`` and ``proxrl eval`` (tyro; every field is documented in --help)."""
+"""The proxrl command: train, resume, eval, reproduce, plot, sweep and summarize (tyro; every field is
+documented in --help). Errors are one line on stderr (exit status 2), never a traceback."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
+import shlex
 import sys
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tyro
 
 from proxrl.checkpoint import CheckpointError
-from proxrl.config import ConfigError, TrainConfig
+from proxrl.config import ConfigError, TrainConfig, closest
+from proxrl.envs import EnvError
 from proxrl.evaluate import RenderUnavailable
+from proxrl.plugins import EnvKwargs, Imports, import_modules
+from proxrl.rollout import ModelError
 
-__all__ = ["main", "EvalArgs", "ResumeArgs"]
+__all__ = ["main", "EvalArgs", "ResumeArgs", "TrainArgs", "default_run_dir"]
+
+
+@dataclass
+class TrainArgs:
+    """Train PPO, PC-PPO, A2C or PC-A2C; the run is saved in runs/ALGO-ENV-sSEED-TIME unless --run-dir says
+    where (or --no-save)."""
+
+    config: Annotated[TrainConfig, tyro.conf.arg(name="")] = field(default_factory=TrainConfig)
+    save: bool = True
+    """Save the run (without --run-dir, in runs/ALGO-ENV-sSEED-TIME); --no-save writes nothing to disk."""
+    track: bool = False
+    """Log the run to Weights & Biases (pip install 'proxrl[wandb]'; WANDB_MODE=offline works without an account)."""
+    wandb_project: str = "proxrl"
+    """W&B project of --track."""
+    wandb_entity: str | None = None
+    """W&B entity (team or user) of --track (default: yours)."""
 
 
 @dataclass
@@ -22,13 +46,16 @@ class EvalArgs:
     """Evaluate the deterministic (mean-action) policy of a run with its saved normaliser."""
 
     run_dir: Annotated[str, tyro.conf.Positional]
-    """Run directory written by ``proxrl train``."""
+    """Run directory written by proxrl train."""
     episodes: int = 10
     """Number of evaluation episodes."""
     seed: int = 12345
     """Seed of the evaluation env."""
     video: bool = False
-    """Write an MP4 of the first episode to RUN_DIR/videos (needs MuJoCo rendering and moviepy)."""
+    """Write an MP4 of the first episode to RUN_DIR/videos (needs MuJoCo rendering and moviepy; on a machine
+    without a GPU MUJOCO_GL=egl with Mesa works)."""
+    imports: Imports = ()
+    """Modules to import first (besides those the run saved), e.g. one that registers its env."""
 
 
 @dataclass
@@ -36,7 +63,14 @@ class ResumeArgs:
     """Continue a run from its latest checkpoint (bit-identical for MuJoCo and classic-control envs)."""
 
     run_dir: Annotated[str, tyro.conf.Positional]
-    """Run directory written by ``proxrl train``."""
+    """Run directory written by proxrl train."""
+    total_steps: int | None = None
+    """Extend the run (finished or interrupted) to this many environment steps. Schedules that run to the end
+    of training are recomputed for the new length: the annealed learning rate continues as in a run of
+    TOTAL_STEPS from the start, i.e. it jumps from near 0 back up to lr * (1 - steps_done / TOTAL_STEPS) and
+    anneals to 0 again; a linear k schedule likewise. Without it the run continues to its own total_steps."""
+    imports: Imports = ()
+    """Modules to import first (besides those the run saved)."""
 
 
 @dataclass
@@ -44,20 +78,27 @@ class ReproduceArgs:
     """Reproduce the paper's empirical study (resumable: rerun the same command to continue)."""
 
     task: Annotated[Literal["hopper", "discrete"], tyro.conf.Positional]
-    """hopper: PPO, PC-PPO fast and exact, PPO with entropy bonus 0.01 / 0.001 on Hopper-v5;
-    discrete: PPO, PPO + entropy bonus, PC-PPO on CartPole-v1 and Acrobot-v1."""
+    """hopper: methods ppo, pc-ppo, pc-ppo-exact, ppo-ent0.01, ppo-ent0.001 on Hopper-v5;
+    discrete: methods ppo, ppo-ent0.01, pc-ppo on CartPole-v1 and Acrobot-v1."""
     seeds: int = 10
-    """Seeds per method."""
+    """Seeds per method (verdicts on the paper's claims need at least 3)."""
     total_steps: int | None = None
     """Environment steps per run (default: hopper 1,000,000; discrete 200,000)."""
     out: str | None = None
-    """Output folder for CSVs, figures, summary.csv and REPORT.md (default results/TASK)."""
+    """Output folder for CSVs, figures, summary.csv and REPORT.md (default runs/reproduce/TASK)."""
     runs_dir: str | None = None
     """Folder of the run directories (default runs/reproduce-TASK)."""
     workers: int | None = None
     """Runs in parallel (default: number of cores)."""
     methods: tuple[str, ...] | None = None
-    """Only these methods' runs (outputs are written once all methods are done)."""
+    """Only these methods' runs (outputs are written once all methods are done). hopper: ppo, pc-ppo,
+    pc-ppo-exact, ppo-ent0.01, ppo-ent0.001; discrete: ppo, ppo-ent0.01, pc-ppo."""
+    env: tuple[str, ...] | None = None
+    """Run the task's methods on these env ids instead (e.g. mymodule:MyEnv-v0)."""
+    env_kwargs: EnvKwargs = field(default_factory=dict)
+    """Keyword arguments of the env's constructor, KEY=VALUE."""
+    imports: Imports = ()
+    """Modules to import first (they register envs, statistics or distances); repeatable."""
 
 
 @dataclass
@@ -65,11 +106,16 @@ class PlotArgs:
     """Draw mean-over-seeds curves with 95% bootstrap bands for any set of runs."""
 
     run_dirs: Annotated[tuple[str, ...], tyro.conf.Positional]
-    """Run directories (or metrics CSVs); names ending in _seedN are grouped."""
+    """Run directories (or metrics CSVs); names ending in _seedN are grouped, and a folder of seeds written by
+    --num-seeds (runs/g with runs/g/seed0, runs/g/seed1, ...) is one group."""
     out: str = "plot.png"
     """Output PNG."""
     column: str = "episodic_return"
     """metrics.csv column to plot (e.g. entropy, log_std)."""
+    per_seed: bool = False
+    """Also draw each run as a thin line."""
+    bins: int = 100
+    """Number of step bins of the curves (fewer when the runs have fewer iterations)."""
 
 
 @dataclass
@@ -86,6 +132,9 @@ class SweepArgs:
     """local: processes on this machine; ray: Ray Tune (pip install 'proxrl[ray]')."""
     ray_address: str | None = None
     """Address of an existing Ray cluster (default: a local instance on 127.0.0.1)."""
+    imports: Imports = ()
+    """Modules to import first (they register envs, statistics or distances); repeatable. The spec's base
+    can also set env = "mymodule:MyEnv-v0", env_kwargs = {...} and imports = [...]."""
 
 
 @dataclass
@@ -99,6 +148,12 @@ class SummarizeArgs:
 def _sweep(args: SweepArgs) -> int:
     from proxrl.experiments.sweep import load_spec, run_sweep
 
+    import_modules(args.imports, "import")
+    if args.backend == "ray":
+        try:
+            import ray.tune  # noqa: F401
+        except ImportError as e:
+            raise ConfigError("backend", "ray", f"needs Ray Tune: pip install 'proxrl[ray]' ({e})") from None
     out = args.out or f"runs/sweeps/{load_spec(args.spec).get('name', Path(args.spec).stem)}"
     run_sweep(args.spec, out, args.workers, args.backend, args.ray_address)
     print(f"sweep done: {out} (proxrl summarize {out})")
@@ -111,6 +166,10 @@ def _summarize(args: SummarizeArgs) -> int:
 
     from proxrl.experiments.sweep import summarize_sweep
 
+    manifest = Path(args.sweep_dir) / "sweep.json"
+    if not manifest.is_file():
+        what = "does not exist" if not Path(args.sweep_dir).exists() else "holds no sweep.json"
+        raise ConfigError("sweep_dir", args.sweep_dir, f"must be a folder written by proxrl sweep ({what})")
     rows = summarize_sweep(args.sweep_dir)
     table = Table(title=f"{args.sweep_dir}: final return per configuration (best first)")
     cols = [c for c in dict.fromkeys(k for r in rows for k in r) if c != "config_id"]
@@ -123,11 +182,27 @@ def _summarize(args: SummarizeArgs) -> int:
     return 0
 
 
-def _reproduce(args: ReproduceArgs) -> int:
-    from proxrl.experiments.reproduce import reproduce
+def _reproduce(args: ReproduceArgs, argv: list[str]) -> int:
+    from proxrl.experiments.reproduce import TASKS, reproduce
 
-    out = args.out or f"results/{args.task}"
-    done = reproduce(args.task, args.seeds, args.total_steps, out, args.runs_dir, args.workers, methods=args.methods)
+    import_modules(args.imports, "import")
+    task = TASKS[args.task]
+    base = task.base
+    if args.env_kwargs or args.imports:
+        base = dataclasses.replace(base, env_kwargs=dict(args.env_kwargs), imports=tuple(args.imports))
+    out = args.out or f"runs/reproduce/{args.task}"
+    done = reproduce(
+        args.task,
+        args.seeds,
+        args.total_steps,
+        out,
+        args.runs_dir,
+        args.workers,
+        envs=args.env,
+        base=base,
+        methods=args.methods,
+        command=shlex.join(["proxrl", *argv]),
+    )
     print(f"wrote {out}/REPORT.md" if done is not None else "runs done; other methods remain before the report")
     return 0
 
@@ -135,19 +210,100 @@ def _reproduce(args: ReproduceArgs) -> int:
 def _plot(args: PlotArgs) -> int:
     from proxrl.plotting import group_runs, plot_metric
 
-    plot_metric(group_runs(args.run_dirs), args.column, args.out, args.column, args.column)
+    groups = group_runs(args.run_dirs)
+    columns = sorted({c for runs in groups.values() for m in runs for c in m})
+    if not any(args.column in m for runs in groups.values() for m in runs):
+        raise ConfigError("column", args.column, f"is not a metrics.csv column{closest(args.column, columns)}")
+    plot_metric(groups, args.column, args.out, args.column, args.column, bins=args.bins, per_seed=args.per_seed)
     print(f"wrote {args.out}")
     return 0
 
 
-def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
-    from proxrl.train import resume, train
+def default_run_dir(cfg: TrainConfig, root: str = "runs") -> str:
+    """``runs/<algo>-<env>-s<seed>-<YYYYmmdd-HHMMSS>`` (CleanRL's habit), made unique with a suffix."""
+    env = re.sub(r"[^A-Za-z0-9._-]+", "_", cfg.env)
+    base = f"{root}/{cfg.algo}-{env}-s{cfg.seed}-{time.strftime('%Y%m%d-%H%M%S')}"
+    path, n = base, 1
+    while Path(path).exists():
+        n += 1
+        path = f"{base}-{n}"
+    return path
 
-    result = resume(resume_dir) if resume_dir else train(cfg)
+
+def _describe_steps(cfg: TrainConfig) -> str:
+    steps = cfg.num_iterations * cfg.batch_size
+    text = f"{cfg.num_iterations} iterations x {cfg.num_envs} envs x {cfg.ppo.num_steps} steps = {steps:,} steps"
+    if steps != cfg.total_steps:
+        text += f" (total_steps {cfg.total_steps:,} rounded down to whole batches of {cfg.batch_size:,})"
+    return text + (f", seeds {cfg.seed}..{cfg.seed + cfg.num_seeds - 1}" if cfg.num_seeds > 1 else "")
+
+
+def _resume_point(run_dir: str) -> tuple[TrainConfig, int, int]:
+    """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from."""
+    import json
+
+    from proxrl.checkpoint import load_checkpoint
+    from proxrl.config import from_dict
+    from proxrl.train import GROUP_FILE, _resume_checkpoints, seed_configs
+
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise ConfigError("run_dir", run_dir, "does not exist; give the folder of a run written by proxrl train")
+    group = run / GROUP_FILE
+    if group.exists():
+        cfg = from_dict(json.loads(group.read_text())["config"])
+    else:
+        from proxrl.checkpoint import latest_checkpoint
+
+        path = latest_checkpoint(run / "checkpoints")
+        if path is None:
+            raise CheckpointError(f"no checkpoint found in {run / 'checkpoints'}")
+        cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+    cfg = dataclasses.replace(cfg, run_dir=run_dir)
+    meta = load_checkpoint(_resume_checkpoints(seed_configs(cfg))[0])["meta"]
+    return cfg, int(meta["iteration"]), int(meta["global_step"])
+
+
+def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int:
+    from proxrl.train import train
+
+    callback = None
+    if resume_args is not None:
+        resume_dir = resume_args.run_dir
+        cfg, iteration, step = _resume_point(resume_dir)
+        if resume_args.total_steps is not None:
+            new = dataclasses.replace(cfg, total_steps=resume_args.total_steps)
+            if resume_args.total_steps < cfg.batch_size or new.num_iterations < iteration:
+                raise ConfigError(
+                    "total_steps", resume_args.total_steps, f"must be at least the {step:,} steps the run has done"
+                )
+            cfg = new
+        print(f"{resume_dir}: resumed from checkpoint {iteration} at step {step:,} ({_describe_steps(cfg)})")
+        result = train(cfg, resume=True)
+    else:
+        assert args is not None
+        cfg = args.config
+        if args.save and cfg.run_dir is None:
+            cfg = dataclasses.replace(cfg, run_dir=default_run_dir(cfg))
+        elif not args.save:
+            cfg = dataclasses.replace(cfg, run_dir=None)
+        where = f"run dir {cfg.run_dir}" if cfg.run_dir else "not saved (--no-save)"
+        print(f"proxrl train: {cfg.algo} on {cfg.env}, {_describe_steps(cfg)}; {where}", flush=True)
+        tracker = None
+        if args.track:
+            from proxrl.tracking import WandbTracker
+
+            tracker = WandbTracker(cfg, args.wandb_project, args.wandb_entity)
+            callback = tracker.log
+        try:
+            result = train(cfg, callback)
+        finally:
+            if tracker is not None:
+                tracker.finish()
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)
-        print(f"interrupted at {step} steps; checkpoint written: proxrl resume {cfg.run_dir}")
+        print(f"interrupted at {step:,.0f} steps; checkpoint written in {cfg.run_dir}: proxrl resume {cfg.run_dir}")
         return 130
     for r in result.members or [result]:
         last = _last(r)
@@ -156,10 +312,16 @@ def _train(cfg: TrainConfig, resume_dir: str | None = None) -> int:
         seed = f"seed {r.config.seed}: " if result.members else ""
         sps = last.get("charts/sps", 0) * max(1, len(result.members))
         print(
-            f"{seed}done: {last.get('global_step', 0)} steps, {sps:.0f} steps/s{' (all seeds)' if seed else ''}, "
+            f"{seed}done: {last.get('global_step', 0):.0f} steps, {sps:.0f} steps/s{' (all seeds)' if seed else ''}, "
             f"mean episodic return (last 10 iterations) {mean_ret:.1f}"
             + (f", run dir {r.config.run_dir}" if r.config.run_dir else "")
         )
+    if cfg.run_dir:
+        more = cfg.num_iterations * cfg.batch_size * 2
+        print(f"run saved in {cfg.run_dir}")
+        print(f"  evaluate: proxrl eval {cfg.run_dir}")
+        print(f"  train longer: proxrl resume {cfg.run_dir} --total-steps {more}")
+        print(f"  in Python: proxrl.load({cfg.run_dir!r}).predict(obs)")
     return 0
 
 
@@ -171,6 +333,9 @@ def _last(result: Any) -> dict[str, float]:
 def _eval(args: EvalArgs) -> int:
     from proxrl.evaluate import evaluate
 
+    import_modules(args.imports, "import")
+    if not (Path(args.run_dir) / "checkpoints").is_dir():
+        raise ConfigError("run_dir", args.run_dir, "must be a run directory written by proxrl train (no checkpoints/)")
     returns, video = evaluate(Path(args.run_dir), args.episodes, args.seed, args.video)
     import numpy as np
 
@@ -181,13 +346,13 @@ def _eval(args: EvalArgs) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``proxrl`` command."""
+    """Entry point of the proxrl command; returns the exit status (2 for a usage or config error)."""
     from proxrl._jax_setup import configure_jax
 
     configure_jax()  # the command line is an entry point: it may set JAX's global options
     cmd = tyro.extras.subcommand_cli_from_dict(
         {
-            "train": TrainConfig,
+            "train": TrainArgs,
             "resume": ResumeArgs,
             "eval": EvalArgs,
             "reproduce": ReproduceArgs,
@@ -200,12 +365,13 @@ def main(argv: list[str] | None = None) -> int:
         description="proxrl: proximity-constrained reinforcement learning",
     )
     try:
-        if isinstance(cmd, TrainConfig):
+        if isinstance(cmd, TrainArgs):
             return _train(cmd)
         if isinstance(cmd, ResumeArgs):
-            return _train(TrainConfig(), cmd.run_dir)
+            import_modules(cmd.imports, "import")
+            return _train(None, cmd)
         if isinstance(cmd, ReproduceArgs):
-            return _reproduce(cmd)
+            return _reproduce(cmd, sys.argv[1:] if argv is None else list(argv))
         if isinstance(cmd, PlotArgs):
             return _plot(cmd)
         if isinstance(cmd, SweepArgs):
@@ -213,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cmd, SummarizeArgs):
             return _summarize(cmd)
         return _eval(cmd)
-    except (ConfigError, CheckpointError, RenderUnavailable) as e:
+    except (ConfigError, CheckpointError, RenderUnavailable, EnvError, ModelError, FileNotFoundError) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)
         return 2
 

@@ -15,6 +15,8 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from proxrl.plugins import EnvKwargs, Imports, import_modules
+
 __all__ = [
     "ConfigError",
     "ConstraintConfig",
@@ -147,10 +149,17 @@ class ConstraintConfig:
 
 @dataclass
 class TrainConfig:
-    """A training run: ``proxrl train``."""
+    """A training run (proxrl train)."""
 
     env: str = "Hopper-v5"
-    """Gymnasium environment id (Box action space)."""
+    """Gymnasium environment id with a Box (Gaussian policy) or Discrete (Categorical) action space, e.g.
+    Hopper-v5 or CartPole-v1; mymodule:MyEnv-v0 imports mymodule first (Gymnasium's module-qualified id)."""
+    env_kwargs: EnvKwargs = field(default_factory=dict)
+    """Keyword arguments of the environment's constructor (gymnasium.make(env, **env_kwargs)); on the
+    command line KEY=VALUE pairs, each VALUE read as JSON when it parses (5, 0.1, true, [1, 2]) else a string."""
+    imports: Imports = ()
+    """Python modules imported before the config is validated (they register envs, statistics or
+    distances); saved with the run, so resume, eval and proxrl.load import them too."""
     algo: Literal["ppo", "pc-ppo", "a2c", "pc-a2c"] = "pc-ppo"
     """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. A2C takes
     one full-batch step per rollout and reads its other hyperparameters from --ppo.*."""
@@ -168,14 +177,15 @@ class TrainConfig:
     """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5, HalfCheetah-v5 and
     Ant-v5 stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), else in
     Gymnasium's SyncVectorEnv; gymnasium-sync: always SyncVectorEnv (the reference); envpool: EnvPool's
-    C++ vector env (``pip install proxrl[envpool]``; its own MuJoCo build, see docs/envpool.md)."""
+    C++ vector env (pip install 'proxrl[envpool]'; its own MuJoCo build, see docs/envpool.md)."""
     env_processes: int = 1
     """Processes that step the envs, this one included (proxrl.env_workers: the envs are cut into this
     many slices, each stepped on its own core), only with env_backend gymnasium on the tasks
     proxrl.fast_mujoco steps. The outputs are the same for every value, only the speed changes
     (docs/performance.md)."""
     run_dir: str | None = None
-    """Run directory (config, metrics, TensorBoard, checkpoints); None writes nothing to disk."""
+    """Run directory (config, metrics, TensorBoard, checkpoints). The command line's default is
+    runs/ALGO-ENV-sSEED-TIME (--no-save writes nothing); in the Python API None writes nothing to disk."""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -310,6 +320,8 @@ def _check_env_processes(cfg: TrainConfig) -> None:
         return
     from proxrl.fast_mujoco import TASKS
 
+    if cfg.env_kwargs:
+        raise ConfigError("env_processes", cfg.env_processes, "above 1 needs the env's default kwargs (no env_kwargs)")
     if cfg.env_backend != "gymnasium" or cfg.env not in TASKS:
         raise ConfigError(
             "env_processes",
@@ -325,9 +337,19 @@ def _check_env_processes(cfg: TrainConfig) -> None:
 
 
 def validate(cfg: TrainConfig) -> None:
-    """Validate a :class:`TrainConfig`; raise :class:`ConfigError` on the first bad field."""
+    """Validate a :class:`TrainConfig`; raise :class:`ConfigError` on the first bad field.
+
+    Imports the modules of ``cfg.imports`` first (they may register the statistics, distances or envs
+    that the config names)."""
+    if isinstance(cfg.imports, str) or not all(isinstance(m, str) and m for m in cfg.imports):
+        raise ConfigError("imports", cfg.imports, "must be a tuple of module names")
+    import_modules(cfg.imports)
     if not isinstance(cfg.env, str) or not cfg.env:
         raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
+    if not isinstance(cfg.env_kwargs, dict) or not all(isinstance(k, str) for k in cfg.env_kwargs):
+        raise ConfigError("env_kwargs", cfg.env_kwargs, "must be a dict of keyword arguments (str keys)")
+    if cfg.env_kwargs and cfg.env_backend == "envpool":
+        raise ConfigError("env_kwargs", cfg.env_kwargs, "is not supported with env_backend 'envpool'")
     _choice("algo", cfg.algo, ("ppo", "pc-ppo", "a2c", "pc-a2c"))
     _choice("env_backend", cfg.env_backend, ("gymnasium", "gymnasium-sync", "envpool"))
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
@@ -408,7 +430,7 @@ def from_dict(d: dict[str, Any]) -> TrainConfig:
                 v = tuple(build(ConstraintConfig, x) for x in v)
             elif f.name == "exact":
                 v = build(ExactConfig, v)
-            elif f.name == "hidden_sizes":
+            elif f.name in ("hidden_sizes", "imports"):
                 v = tuple(v)
             kwargs[f.name] = v
         return cls(**kwargs)

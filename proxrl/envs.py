@@ -16,6 +16,7 @@ the checkpoint.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -59,26 +60,49 @@ def check_obs_space(env_id: str, obs_space: gym.Space) -> None:
 
 
 def check_env_id(env_id: str) -> None:
-    """Raise :class:`ConfigError` for an unregistered id, suggesting the closest registered one."""
+    """Raise :class:`ConfigError` for an unregistered id, suggesting the closest registered one.
+
+    A module-qualified id (``mymodule:MyEnv-v0``, Gymnasium's syntax) imports ``mymodule`` first."""
+    from proxrl.plugins import env_module, import_modules
+
+    module = env_module(env_id)
+    if module is not None:
+        import_modules([module], field="env")
+        name = env_id.partition(":")[2]
+        if name not in gym.registry:
+            raise ConfigError(
+                "env", env_id, f"importing {module} did not register {name!r}{closest(name, list(gym.registry))}"
+            )
+        return
     if env_id not in gym.registry:
         raise ConfigError("env", env_id, f"is not a registered Gymnasium id{closest(env_id, list(gym.registry))}")
 
 
-def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium", processes: int = 1) -> gym.vector.VectorEnv:
+def make_vec_env(
+    env_id: str,
+    num_envs: int,
+    backend: str = "gymnasium",
+    processes: int = 1,
+    env_kwargs: dict[str, Any] | None = None,
+) -> gym.vector.VectorEnv:
     """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: Gymnasium's envs in a
     :class:`proxrl.fast_mujoco.MujocoVectorEnv` (``backend="gymnasium"`` and a task it supports:
     bit-identical outputs, faster) or a Gymnasium SyncVectorEnv (any other id, or
     ``backend="gymnasium-sync"``); with ``backend="envpool"`` an
     :class:`proxrl.envpool_backend.EnvPoolVectorEnv`. ``processes`` > 1 splits the fast vector step
     over that many processes (:class:`proxrl.env_workers.ProcessVectorEnv`, same outputs; ignored when
-    Gymnasium's SyncVectorEnv is used)."""
+    Gymnasium's SyncVectorEnv is used). ``env_kwargs`` go to the env's constructor (then Gymnasium's
+    SyncVectorEnv is used: the fast vector step knows only the default envs)."""
+    env_kwargs = dict(env_kwargs or {})
     if backend == "envpool":
+        if env_kwargs:
+            raise ConfigError("env_kwargs", env_kwargs, "is not supported with env_backend 'envpool'")
         from proxrl.envpool_backend import EnvPoolVectorEnv
 
         envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
     elif backend in ("gymnasium", "gymnasium-sync"):
         check_env_id(env_id)
-        if backend == "gymnasium" and fast_step_supported(env_id):
+        if backend == "gymnasium" and not env_kwargs and fast_step_supported(env_id):
             if processes > 1:
                 from proxrl.env_workers import ProcessVectorEnv
 
@@ -86,12 +110,18 @@ def make_vec_env(env_id: str, num_envs: int, backend: str = "gymnasium", process
             else:
                 envs = MujocoVectorEnv(env_id, num_envs)
         else:
-            envs = gym.make_vec(
-                env_id,
-                num_envs=num_envs,
-                vectorization_mode="sync",
-                vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-            )
+            try:
+                envs = gym.make_vec(
+                    env_id,
+                    num_envs=num_envs,
+                    vectorization_mode="sync",
+                    vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+                    **env_kwargs,
+                )
+            except TypeError as e:
+                if not env_kwargs:
+                    raise
+                raise ConfigError("env_kwargs", env_kwargs, f"were rejected by {env_id}'s constructor ({e})") from None
     else:
         raise ConfigError("env_backend", backend, "must be 'gymnasium', 'gymnasium-sync' or 'envpool'")
     try:

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
+import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -20,9 +23,23 @@ class RenderUnavailable(RuntimeError):
 
 
 _HOW_TO_RENDER = (
-    "rendering is not available here ({err}). To record videos install moviepy (pip install moviepy) and give "
-    "MuJoCo an OpenGL backend: MUJOCO_GL=egl (GPU) or MUJOCO_GL=osmesa (CPU; apt-get install libosmesa6)."
+    "rendering is not available here ({err}). To record videos install moviepy (pip install 'proxrl[video]') and "
+    "give MuJoCo an OpenGL backend: MUJOCO_GL=egl works with or without a GPU (on a CPU-only machine Mesa's EGL: "
+    "apt-get install libegl1 libgl1-mesa-dri); MUJOCO_GL=osmesa needs libosmesa6 and is slower."
 )
+
+
+def _quiet_unraisable(hook: object) -> None:
+    """After a failed renderer start, its ``__del__`` raises again at garbage collection; Python prints those as
+    'Exception ignored in ...' tracebacks after the one-line error. Drop them, keep any other."""
+
+    def quiet(unraisable: sys.UnraisableHookArgs) -> None:
+        where = f"{getattr(unraisable.object, '__qualname__', '')} {getattr(unraisable.object, '__module__', '')}"
+        if "mujoco" in where or "render" in where.lower() or "GL" in where:
+            return
+        hook(unraisable)  # type: ignore[operator]
+
+    sys.unraisablehook = quiet
 
 
 def evaluate(
@@ -31,16 +48,22 @@ def evaluate(
     """Run ``episodes`` deterministic episodes; returns their returns and the video folder (or None)."""
     configure_jax()
     cfg, model, learner, normalizer, _ = load_run(run_dir)
-    env = gym.make(cfg.env, render_mode="rgb_array" if video else None)
+    # render_mode only when a video is wanted: an env whose constructor takes no render_mode still evaluates
+    env = gym.make(cfg.env, **cfg.env_kwargs, **({"render_mode": "rgb_array"} if video else {}))
     video_dir = None
     if video:
         try:
-            import moviepy  # noqa: F401
-
             env.reset(seed=seed)
-            env.render()
+            frame = env.render()
+            if frame is None:
+                raise RuntimeError(f"{cfg.env} rendered no frame in rgb_array mode")
+            import moviepy  # noqa: F401
         except Exception as e:  # noqa: BLE001 - any GL / import failure means no video
-            env.close()
+            _quiet_unraisable(sys.unraisablehook)
+            with contextlib.suppress(Exception):
+                env.close()
+            del env
+            gc.collect()
             raise RenderUnavailable(_HOW_TO_RENDER.format(err=f"{type(e).__name__}: {e}")) from None
         video_dir = str(Path(run_dir) / "videos")
         os.makedirs(video_dir, exist_ok=True)

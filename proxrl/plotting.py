@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from collections.abc import Mapping, Sequence
@@ -14,16 +15,35 @@ from proxrl.analysis import binned_curve, bootstrap_ci, read_metrics
 __all__ = ["group_runs", "plot_metric", "curves"]
 
 _SEED = re.compile(r"[_-]seed\d+$")
+_SEED_DIR = re.compile(r"^seed\d+$")
+
+
+def _seed_dirs(p: Path) -> list[Path]:
+    """The per-seed run directories of a folder written by ``--num-seeds`` (``p/seed0``, ``p/seed1``, ...)."""
+    found = [d for d in p.iterdir() if d.is_dir() and _SEED_DIR.match(d.name) and (d / "metrics.csv").exists()]
+    return sorted(found, key=lambda d: int(d.name[4:]))
 
 
 def group_runs(paths: Sequence[Path | str]) -> dict[str, list[dict[str, np.ndarray]]]:
-    """Group run directories (or metrics CSVs) by name without their ``_seedN`` suffix."""
+    """Group run directories (or metrics CSVs) into curves.
+
+    A name ending in ``_seedN`` / ``-seedN`` joins the group of the name without it; a folder of seeds
+    written by ``num_seeds`` (``runs/g/seed0``, ``runs/g/seed1``, ...) is the group ``g``, whether the
+    folder or its seed directories are given. Raises FileNotFoundError naming a path without metrics."""
     groups: dict[str, list[dict[str, np.ndarray]]] = {}
     for p in map(Path, paths):
+        if p.is_dir() and not (p / "metrics.csv").exists() and _seed_dirs(p):
+            for d in _seed_dirs(p):
+                groups.setdefault(p.name, []).append(read_metrics(d / "metrics.csv"))
+            continue
         csv_path = p / "metrics.csv" if p.is_dir() else p
         if not csv_path.exists():
-            raise FileNotFoundError(f"{csv_path} does not exist")
-        name = _SEED.sub("", p.stem if p.is_file() else p.name)
+            raise FileNotFoundError(f"{csv_path} does not exist (give run directories or their metrics.csv)")
+        stem = p.stem if p.is_file() else p.name
+        if p.is_file() and stem == "metrics":
+            stem = p.parent.name
+            p = p.parent
+        name = p.resolve().parent.name if _SEED_DIR.match(stem) else _SEED.sub("", stem)
         groups.setdefault(name, []).append(read_metrics(csv_path))
     return groups
 
@@ -33,37 +53,61 @@ def curves(runs: Sequence[Mapping[str, np.ndarray]], column: str, edges: np.ndar
     return np.array([binned_curve(m["global_step"], m[column], edges) for m in runs])
 
 
+def _edges(groups: Mapping[str, Sequence[Mapping[str, np.ndarray]]], bins: int, bin_steps: int | None) -> np.ndarray:
+    """Bin edges: ``bin_steps`` wide if given, else ``bins`` bins over the longest run, never narrower than
+    the runs' step between rows (so that no bin is empty for lack of data)."""
+    runs = [m for rs in groups.values() for m in rs]
+    max_step = max(float(m["global_step"].max()) for m in runs)
+    if bin_steps is None:
+        spacing = max(
+            (float(np.median(np.diff(m["global_step"]))) for m in runs if len(m["global_step"]) > 1), default=1
+        )
+        bin_steps = max(1, int(math.ceil(max(max_step / max(1, bins), spacing))))
+    return np.arange(0, max_step + bin_steps, bin_steps)
+
+
 def plot_metric(
     groups: Mapping[str, Sequence[Mapping[str, np.ndarray]]],
     column: str,
     out: Path | str,
     ylabel: str,
     title: str,
-    bin_steps: int = 50_000,
+    bin_steps: int | None = None,
+    bins: int = 100,
+    per_seed: bool = False,
 ) -> None:
-    """One line per group: the mean over its runs of ``column`` per step bin, with a 95% bootstrap band."""
+    """One line per group: the mean over its runs of ``column`` per step bin, with a 95% bootstrap band.
+
+    The bins are ``bin_steps`` wide, or ``bins`` bins over the longest run (never narrower than the runs'
+    step between rows); each point is drawn at the mean step of its rows and bins without data are
+    skipped, so short runs draw as lines too. ``per_seed`` also draws each run as a thin line."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    max_step = max(float(m["global_step"].max()) for runs in groups.values() for m in runs)
-    bin_steps = min(bin_steps, max(1, int(max_step // 10)))
-    edges = np.arange(0, max_step + bin_steps, bin_steps)
-    mid = (edges[:-1] + edges[1:]) / 2
+    edges = _edges(groups, bins, bin_steps)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for name, runs in groups.items():
         c = curves(runs, column, edges)
         with warnings.catch_warnings():  # bins where no run finished an episode stay NaN
             warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(c, axis=0)
-        (line,) = ax.plot(mid, mean, label=f"{name} (n={len(runs)})")
+            x = np.nanmean(np.array([binned_curve(m["global_step"], m["global_step"], edges) for m in runs]), axis=0)
+        ok = np.isfinite(mean) & np.isfinite(x)
+        (line,) = ax.plot(x[ok], mean[ok], label=f"{name} (n={len(runs)})", marker="o" if ok.sum() == 1 else None)
+        if per_seed and len(runs) > 1:
+            for m in runs:
+                fin = np.isfinite(m[column])
+                ax.plot(m["global_step"][fin], m[column][fin], color=line.get_color(), alpha=0.3, linewidth=0.7)
         if len(runs) > 1:
             band = [
                 bootstrap_ci(col[np.isfinite(col)], n_boot=2000) if np.isfinite(col).sum() > 1 else (np.nan,) * 2
                 for col in c.T
             ]
-            ax.fill_between(mid, [b[0] for b in band], [b[1] for b in band], color=line.get_color(), alpha=0.2)
+            lo, hi = np.array([b[0] for b in band]), np.array([b[1] for b in band])
+            okb = ok & np.isfinite(lo) & np.isfinite(hi)
+            ax.fill_between(x[okb], lo[okb], hi[okb], color=line.get_color(), alpha=0.2)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

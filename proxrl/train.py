@@ -43,6 +43,7 @@ from proxrl.learner import build_learner
 from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
+from proxrl.progress import Progress
 from proxrl.rollout import Collector, ModelError
 
 __all__ = [
@@ -112,7 +113,9 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes)
+    envs = make_vec_env(
+        cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes, env_kwargs=cfg.env_kwargs
+    )
     try:
         with _StopOnSignal() as stop:
             return _train(cfg, envs, callback, resume, stop)
@@ -281,7 +284,8 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             )
 
     start = time.perf_counter() - elapsed_before
-    progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
+    # the bar's total is the steps the iterations make (total_steps rounded down to whole batches)
+    progress = _Progress(cfg.num_iterations * cfg.batch_size, cfg.progress, collector.global_step, seeds=S)
     interrupted = False
     T, E = cfg.ppo.num_steps, cfg.num_envs
     try:
@@ -321,7 +325,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             recent.extend(r for rets in ep_returns for r in rets)
             if loggers and (last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0)):
                 checkpoint(it + 1)
-            progress.update(global_step, S * global_step / elapsed, float(np.mean(recent)) if recent else math.nan)
+            progress.update(global_step, float(np.mean(recent)) if recent else math.nan)
             for row in rows if callback is not None else ():
                 callback(it, row)
             if stop.requested and not last:
@@ -370,32 +374,9 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
     return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
 
 
-class _Progress:
-    """A rich progress bar: steps, SPS and the recent mean return (no-op when disabled)."""
-
-    def __init__(self, total: int, enabled: bool, completed: int = 0) -> None:
-        self._p = None
-        if not enabled:
-            return
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._p = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[sps]:>6.0f} sps  return {task.fields[ret]:>8.1f}"),
-            TimeRemainingColumn(),
-        )
-        self._task = self._p.add_task("train", total=total, completed=completed, sps=0.0, ret=math.nan)
-        self._p.start()
-
-    def update(self, step: int, sps: float, ret: float) -> None:
-        if self._p is not None:
-            self._p.update(self._task, completed=step, sps=sps, ret=ret)
-
-    def close(self) -> None:
-        if self._p is not None:
-            self._p.stop()
+class _Progress(Progress):
+    """The loop's progress display (:class:`proxrl.progress.Progress`: current steps/s, ETA, plain lines
+    when stdout is not a terminal)."""
 
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
@@ -407,7 +388,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
     ck = load_checkpoint(path)
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
-    envs = make_vec_env(cfg.env, 1, cfg.env_backend)
+    envs = make_vec_env(cfg.env, 1, cfg.env_backend, env_kwargs=cfg.env_kwargs)
     model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
     obs_dim, act_dim = model.obs_dim, model.act_dim
     now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}

@@ -45,6 +45,9 @@ __all__ = ["DISCRETE_METHODS", "HOPPER_METHODS", "TASKS", "reproduce", "reproduc
 
 R = dataclasses.replace
 
+MIN_SEEDS_FOR_VERDICTS = 3
+"""Fewer seeds per method than this: REPORT.md gives no verdicts (a 95% CI over 1 or 2 seeds means nothing)."""
+
 # each method is a change of the base config (so a base's PPO or proximity settings are kept)
 HOPPER_METHODS: dict[str, Callable[[TrainConfig], TrainConfig]] = {
     "ppo": lambda c: R(c, algo="ppo"),
@@ -118,19 +121,23 @@ def reproduce(
     envs: tuple[str, ...] | None = None,
     base: TrainConfig | None = None,
     methods: tuple[str, ...] | None = None,
+    command: str | None = None,
 ) -> dict[str, dict[str, dict[str, float]]] | None:
     """Run (or finish) every unit of ``task``, then write figures, summary.csv and REPORT.md.
 
-    With one env the outputs go in ``out``; with several, in ``out/<env>``. Returns per env the
-    per-method statistics. ``methods`` runs only those methods (to spread a study over several
-    invocations); the outputs are written once every method's runs are done.
+    With one env the outputs go in ``out`` (default ``runs/reproduce/TASK``); with several, in
+    ``out/<env>``. Returns per env the per-method statistics. ``methods`` runs only those methods (to
+    spread a study over several invocations); the outputs are written once every method's runs are
+    done. ``command`` is recorded in REPORT.md (default: the equivalent ``proxrl reproduce`` command).
+    With fewer than :data:`MIN_SEEDS_FOR_VERDICTS` seeds the report has the table and the curves but
+    no verdicts on the paper's claims.
     """
     spec = TASKS[task]
     unknown = set(methods or ()) - set(spec.methods)
     if unknown:
         raise ConfigError("methods", sorted(unknown), f"must be among {', '.join(spec.methods)}")
     total_steps = total_steps or spec.total_steps
-    out = Path(out or f"results/{task}")
+    out = Path(out or f"runs/reproduce/{task}")
     runs_dir = Path(runs_dir or f"runs/reproduce-{task}")
     envs = envs or spec.envs
     base = base or spec.base
@@ -145,7 +152,11 @@ def reproduce(
     wall = time.time() - t0
     if methods is not None and any(unit_status(u) != "done" for us in units.values() for u in us):
         return None
-    command = f"proxrl reproduce {task} --seeds {seeds} --total-steps {total_steps} --out {out}"
+    if command is None:
+        command = (
+            f"proxrl reproduce {task} --seeds {seeds} --total-steps {total_steps} --out {out} --runs-dir {runs_dir}"
+            + (f" --env {' '.join(envs)}" if envs != spec.envs else "")
+        )
     results = {}
     for env, us in units.items():
         env_out = out / env if many else out
@@ -254,7 +265,9 @@ def summarize(
             fh.write(m + "," + ",".join(f"{s[c]:.4g}" for c in cols) + "\n")
 
     gaussian = "log_std" in groups["ppo"][0]
-    claims = _claims(groups, stats, window) if gaussian else _discrete_claims(groups, stats, window)
+    claims = []
+    if seeds >= MIN_SEEDS_FOR_VERDICTS:
+        claims = _claims(groups, stats, window) if gaussian else _discrete_claims(groups, stats, window)
     lines = [
         f"# Reproduction of the paper's empirical study on {env}",
         "",
@@ -262,7 +275,8 @@ def summarize(
         "",
         f"Machine: {os.cpu_count()} cores, {platform.platform()}, Python {platform.python_version()}; "
         f"proxrl {proxrl.__version__}, jax {jax.__version__}, gymnasium {gymnasium.__version__}. "
-        f"This invocation took {wall_s / 60:.1f} min (finished runs are skipped); the runs' own wall times add up to "
+        f"Wall time of this invocation: {wall_s / 60:.1f} min (runs finished before it are skipped); the runs' own "
+        "wall times add up to "
         f"{sum(float(r['time'][-1]) for rs in groups.values() for r in rs) / 3600:.1f} h "
         f"({len(methods)} methods x {seeds} seeds, run {os.cpu_count()} at a time).",
         "",
@@ -280,8 +294,15 @@ def summarize(
             f"{s['final_ci_hi']:.0f}] | {s['final_std_across_seeds']:.0f} | {s['auc']:.0f} | {s['collapses']} | "
             f"{s['final_entropy']:.2f} | {s['final_log_std']:.2f} |"
         )
-    lines += ["", "## The paper's claims", "", "| claim | verdict | numbers |", "|---|---|---|"]
-    lines += [f"| {c} | {v} | {n} |" for c, v, n in claims]
+    lines += ["", "## The paper's claims", ""]
+    if seeds >= MIN_SEEDS_FOR_VERDICTS:
+        lines += ["| claim | verdict | numbers |", "|---|---|---|"]
+        lines += [f"| {c} | {v} | {n} |" for c, v, n in claims]
+    else:
+        lines += [
+            f"No verdicts: {seeds} seed(s) per method, and a verdict needs at least {MIN_SEEDS_FOR_VERDICTS} "
+            "(rerun with --seeds 3 or more; finished runs are kept). The table and the curves above are complete."
+        ]
     lines += ["", "![reward](fig1_reward.png)", "![entropy](fig2_entropy.png)", "![bonus](fig3_entropy_bonus.png)"]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
     return stats

@@ -1,0 +1,83 @@
+"""User code on the command line: ``--import mymodule``, ``--env mymodule:MyEnv-v0`` and ``--env-kwargs k=v``.
+
+A module named by ``--import`` (or listed in ``TrainConfig.imports``) is imported before the config is
+validated, so it can register Gymnasium envs (``gymnasium.register``), proximity statistics
+(``proxrl.proximity.statistics.register``) or distances. The names are saved with the run, so
+``proxrl resume``, ``proxrl eval`` and :func:`proxrl.load` import them again.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Annotated, Any
+
+import tyro
+
+__all__ = ["EnvKwargs", "Imports", "import_modules", "parse_env_kwargs", "env_module"]
+
+
+def parse_env_kwargs(pairs: Iterable[str]) -> dict[str, Any]:
+    """``["size=5", "name=x", "hard=true"]`` -> ``{"size": 5, "name": "x", "hard": True}``.
+
+    Each value is read as JSON when it parses (numbers, true/false, null, lists) and kept as a string
+    otherwise."""
+    from proxrl.config import ConfigError
+
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key.isidentifier():
+            raise ConfigError("env_kwargs", pair, "each item must be KEY=VALUE with KEY a Python identifier")
+        try:
+            out[key] = json.loads(text)
+        except ValueError:
+            out[key] = text
+    return out
+
+
+def _kwargs_to_str(d: dict[str, Any]) -> list[str]:
+    return [f"{k}={v if isinstance(v, str) else json.dumps(v)}" for k, v in d.items()]
+
+
+EnvKwargs = Annotated[
+    dict[str, Any],
+    tyro.constructors.PrimitiveConstructorSpec(
+        nargs="*",
+        metavar="KEY=VALUE",
+        instance_from_str=lambda args: parse_env_kwargs(args),
+        is_instance=lambda x: isinstance(x, dict),
+        str_from_instance=_kwargs_to_str,
+    ),
+]
+"""A ``dict`` that the command line reads as ``--env-kwargs KEY=VALUE [KEY=VALUE ...]``."""
+
+Imports = Annotated[tuple[str, ...], tyro.conf.arg(name="import", metavar="MODULE"), tyro.conf.UseAppendAction]
+"""Module names that the command line reads as a repeatable ``--import MODULE``."""
+
+
+def env_module(env_id: str) -> str | None:
+    """The module of a module-qualified Gymnasium id (``"mymodule:MyEnv-v0"`` -> ``"mymodule"``), else None."""
+    module, sep, _ = env_id.partition(":")
+    return module if sep else None
+
+
+def import_modules(names: Iterable[str], field: str = "imports") -> None:
+    """Import each module (the current directory is on the path, as for ``python -m``).
+
+    Raises :class:`proxrl.config.ConfigError` naming the module when it cannot be imported."""
+    from proxrl.config import ConfigError
+
+    cwd = str(Path.cwd())
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as e:
+            raise ConfigError(field, name, f"must be an importable Python module ({type(e).__name__}: {e})") from None
+        except Exception as e:  # noqa: BLE001 - the user's module failed while importing
+            raise ConfigError(field, name, f"raised {type(e).__name__} while being imported: {e}") from None
