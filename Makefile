@@ -32,14 +32,17 @@ setup: $(CORE_STAMP)
 setup-test: $(TEST_STAMP)
 
 RUN_DIR ?= runs/pc-ppo-hopper
+# more `proxrl train` options for `make run`, e.g. make run ARGS="--total-steps 200000 --env-processes 2"
+ARGS ?=
 
 ## Train PC-PPO on Hopper-v5 with the defaults (1M steps) into $(RUN_DIR); run again to resume it.
-## Ctrl-C writes a checkpoint and ends (exit status 0: the run is resumable, not failed).
+## Ctrl-C writes a checkpoint and ends without a make error: the shell of the recipe traps SIGINT (so it outlives
+## the trainer, which handles it) and turns the trainer's status 130 ("interrupted, checkpoint written") into 0.
 run: setup
-	@if [ -d $(RUN_DIR)/checkpoints ] && ls $(RUN_DIR)/checkpoints/ckpt_*.msgpack >/dev/null 2>&1; then \
+	@trap 'true' INT; if [ -d $(RUN_DIR)/checkpoints ] && ls $(RUN_DIR)/checkpoints/ckpt_*.msgpack >/dev/null 2>&1; then \
 		$(BIN)/proxrl resume $(RUN_DIR); \
 	else \
-		$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir $(RUN_DIR); \
+		$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir $(RUN_DIR) $(ARGS); \
 	fi; rc=$$?; if [ $$rc -eq 130 ]; then exit 0; fi; exit $$rc
 
 ## Lint (ruff), build the docs (strict) and run the test suite.
