@@ -63,7 +63,8 @@ def _edges(groups: Mapping[str, Sequence[Mapping[str, np.ndarray]]], bins: int, 
             (float(np.median(np.diff(m["global_step"]))) for m in runs if len(m["global_step"]) > 1), default=1
         )
         bin_steps = max(1, int(math.ceil(max(max_step / max(1, bins), spacing))))
-    return np.arange(0, max_step + bin_steps, bin_steps)
+    # the last edge lies beyond the last row (bins are half-open: a run's final row is never left out)
+    return np.arange(0, max_step + bin_steps + 1, bin_steps)
 
 
 def plot_metric(

@@ -76,8 +76,8 @@ def test_miniature_reproduction_writes_everything_and_resumes(tmp_path):
         "final_std_across_seeds",
     } <= set(summary[0])
     report = (out / "REPORT.md").read_text()
-    for claim in ["more stably", "higher reward", "explores more", "variance to infinity"]:
-        assert claim in report
+    # 2 seeds: the table and the curves, but no verdicts (test_experiments_without_traps checks 3 seeds)
+    assert "No verdicts: 2 seed(s) per method" in report and "more stably" not in report
 
 
 def test_bootstrap_ci_against_hand_computation():
