@@ -279,3 +279,50 @@ def test_help_is_plain_text_and_reproduce_lists_its_methods(tmp_path):
     p = proxrl("train", "--help", cwd=tmp_path)
     assert p.returncode == 0 and "``" not in p.stdout and "Box only" not in p.stdout
     assert "--env-kwargs" in p.stdout and "--import" in p.stdout and "Discrete" in p.stdout
+
+
+def _wandb_records(path: Path) -> list:
+    """The records of a W&B run file (a LevelDB-style log of 32 KiB blocks after a 7-byte header)."""
+    import struct
+
+    from wandb.proto import wandb_internal_pb2 as pb
+
+    data = path.read_bytes()
+    assert data[:4] == b":W&B"
+    pos, block, buf, out = 7, 32768, b"", []
+    while pos + 7 <= len(data):
+        left = block - pos % block
+        if left < 7:  # a block's tail too short for a header is padding
+            pos += left
+            continue
+        _crc, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
+        if kind == 0 and length == 0:
+            pos += left
+            continue
+        chunk = data[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        buf = chunk if kind in (1, 2) else buf + chunk  # 1 full, 2 first, 3 middle, 4 last
+        if kind in (1, 4):
+            record = pb.Record()
+            record.ParseFromString(buf)
+            out.append(record)
+    return out
+
+
+def test_track_logs_to_weights_and_biases_offline(tmp_path):
+    pytest.importorskip("wandb", reason="pip install 'proxrl[wandb]'")
+    args = ["train", "--env", "CartPole-v1", "--algo", "ppo", "--total-steps", "256", *TINY, "--track"]
+    p = proxrl(*args, "--run-dir", "runs/tracked", cwd=tmp_path, WANDB_MODE="offline", WANDB_SILENT="true")
+    assert p.returncode == 0, p.stderr
+    (run_file,) = (tmp_path / "runs/tracked/wandb").glob("offline-run-*/run-*.wandb")
+    records = _wandb_records(run_file)
+    kind = lambda r: r.WhichOneof("record_type")  # noqa: E731
+    key = lambda i: i.key or "/".join(i.nested_key)  # noqa: E731
+    history = [{key(i): json.loads(i.value_json) for i in r.history.item} for r in records if kind(r) == "history"]
+    assert [h["global_step"] for h in history] == [128, 256]
+    assert all("charts/episodic_return" in h and "losses/entropy" in h for h in history)
+    (run,) = [r.run for r in records if kind(r) == "run"]
+    config = {i.key: json.loads(i.value_json) for i in run.config.update}
+    assert config["env"] == "CartPole-v1" and config["algo"] == "ppo" and run.display_name == "tracked"
+    # the run directory is written as without tracking
+    assert len(_rows(tmp_path / "runs/tracked")) == 2
