@@ -90,5 +90,13 @@ def test_ray_sweep_on_a_local_loopback_instance(tmp_path):
     spec = tmp_path / "tiny.toml"
     spec.write_text(SPEC.replace("seeds = [0, 1]", "seeds = [0]"))
     out = tmp_path / "sweep"
-    assert main(["sweep", str(spec), "--out", str(out), "--backend", "ray"]) == 0
+    import warnings
+
+    import jax.numpy as jnp
+
+    jnp.zeros(1).block_until_ready()  # JAX initialised in this process, as after any other test
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["sweep", str(spec), "--out", str(out), "--backend", "ray"]) == 0
+    assert not [w for w in caught if "os.fork()" in str(w.message)], "Ray's start warned about os.fork()"
     _check_sweep(out, trials=2)

@@ -8,6 +8,7 @@ loopback (127.0.0.1, no dashboard); otherwise Ray joins the cluster at ``address
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,15 +40,20 @@ def run_units_ray(units: Sequence[Unit], address: str | None = None, max_concurr
         specs.append({"method": u.method, "seed": u.seed, "config": cfg})
     started = not ray.is_initialized()
     if started:
-        if address:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
-        else:
-            ray.init(
-                _node_ip_address="127.0.0.1",
-                include_dashboard=False,
-                num_cpus=max_concurrent or os.cpu_count(),
-                log_to_driver=False,
-            )
+        # Ray starts its services with subprocess.Popen(preexec_fn=...), which runs the at-fork hooks: JAX's
+        # warns that os.fork() is unsafe in its multithreaded process. The child execs Ray's binary at once
+        # (no JAX code runs in it), so the warning is a false alarm here and is silenced for this call only.
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
+            if address:
+                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(
+                    _node_ip_address="127.0.0.1",
+                    include_dashboard=False,
+                    num_cpus=max_concurrent or os.cpu_count(),
+                    log_to_driver=False,
+                )
     try:
         storage = Path(specs[0]["config"]["run_dir"]).parent.parent / "ray" if specs else Path("ray")
         tuner = tune.Tuner(
