@@ -43,7 +43,7 @@ class TrainArgs:
 
 @dataclass
 class EvalArgs:
-    """Evaluate the deterministic (mean-action) policy of a run with its saved normaliser."""
+    """Evaluate the policy of a run with its saved normaliser: mean +- std return over episodes."""
 
     run_dir: Annotated[str, tyro.conf.Positional]
     """Run directory written by proxrl train."""
@@ -51,9 +51,15 @@ class EvalArgs:
     """Number of evaluation episodes."""
     seed: int = 12345
     """Seed of the evaluation env."""
+    num_envs: int = 1
+    """Run the episodes in a vector of this many envs (each env a fixed share of them; env i seeded SEED + i)."""
+    deterministic: bool = True
+    """The mean (most likely) action; --no-deterministic samples from the policy (seeded by --seed)."""
     video: bool = False
-    """Write an MP4 of the first episode to RUN_DIR/videos (needs MuJoCo rendering and moviepy; on a machine
-    without a GPU MUJOCO_GL=egl with Mesa works)."""
+    """Write MP4s of the first --video-episodes episodes to RUN_DIR/videos (one env; needs MuJoCo rendering and
+    moviepy: pip install 'proxrl[video]'; on a machine without a GPU MUJOCO_GL=egl with Mesa works)."""
+    video_episodes: int = 1
+    """Episodes recorded with --video."""
     imports: Imports = ()
     """Modules to import first (besides those the run saved), e.g. one that registers its env."""
 
@@ -336,10 +342,20 @@ def _eval(args: EvalArgs) -> int:
     import_modules(args.imports, "import")
     if not (Path(args.run_dir) / "checkpoints").is_dir():
         raise ConfigError("run_dir", args.run_dir, "must be a run directory written by proxrl train (no checkpoints/)")
-    returns, video = evaluate(Path(args.run_dir), args.episodes, args.seed, args.video)
+    returns, video = evaluate(
+        Path(args.run_dir),
+        args.episodes,
+        args.seed,
+        args.video,
+        num_envs=args.num_envs,
+        deterministic=args.deterministic,
+        video_episodes=args.video_episodes,
+    )
     import numpy as np
 
-    print(f"{args.episodes} episodes: return {np.mean(returns):.1f} +- {np.std(returns):.1f}")
+    how = "deterministic" if args.deterministic else "stochastic"
+    where = f", {args.num_envs} envs" if args.num_envs > 1 else ""
+    print(f"{args.episodes} episodes: return {np.mean(returns):.1f} +- {np.std(returns):.1f} ({how}{where})")
     if video:
         print(f"video: {video}")
     return 0

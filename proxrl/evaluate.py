@@ -1,4 +1,5 @@
-"""Deterministic evaluation of a saved run (mean action, saved observation normaliser)."""
+"""Evaluation of a saved run (the mean action or samples, with the saved observation normaliser), one env or a
+vector of them, and videos."""
 
 from __future__ import annotations
 
@@ -9,10 +10,13 @@ import sys
 from pathlib import Path
 
 import gymnasium as gym
-import jax
 import numpy as np
 
 from proxrl._jax_setup import configure_jax
+from proxrl.config import TrainConfig
+from proxrl.envs import Normalizer
+from proxrl.nets import ActorCritic
+from proxrl.onpolicy import Learner
 from proxrl.train import load_run
 
 __all__ = ["evaluate", "RenderUnavailable"]
@@ -42,45 +46,105 @@ def _quiet_unraisable(hook: object) -> None:
     sys.unraisablehook = quiet
 
 
+def _check_render(env: gym.Env, env_id: str, seed: int) -> None:
+    try:
+        env.reset(seed=seed)
+        frame = env.render()
+        if frame is None:
+            raise RuntimeError(f"{env_id} rendered no frame in rgb_array mode")
+        import moviepy  # noqa: F401
+    except Exception as e:  # noqa: BLE001 - any GL / import failure means no video
+        _quiet_unraisable(sys.unraisablehook)
+        with contextlib.suppress(Exception):
+            env.close()
+        del env
+        gc.collect()
+        raise RenderUnavailable(_HOW_TO_RENDER.format(err=f"{type(e).__name__}: {e}")) from None
+
+
 def evaluate(
-    run_dir: Path, episodes: int = 10, seed: int = 12345, video: bool = False
+    run_dir: Path,
+    episodes: int = 10,
+    seed: int = 12345,
+    video: bool = False,
+    num_envs: int = 1,
+    deterministic: bool = True,
+    video_episodes: int = 1,
 ) -> tuple[list[float], str | None]:
-    """Run ``episodes`` deterministic episodes; returns their returns and the video folder (or None)."""
+    """Run ``episodes`` episodes of the run's policy with its saved normaliser; returns their returns and the
+    video folder (or None).
+
+    ``deterministic`` takes the mean (most likely) action, else samples (seeded by ``seed``). With
+    ``num_envs`` > 1 the episodes run in a vector of envs, each env a fixed share of them (so that short
+    episodes are not over-counted); env i is seeded ``seed + i``. With one env episode j is seeded
+    ``seed + j``. ``video`` records the first ``video_episodes`` episodes to RUN_DIR/videos (one env only)."""
+    from proxrl.config import ConfigError
+    from proxrl.policy import Policy
+
+    for name, value in (("episodes", episodes), ("num_envs", num_envs), ("video_episodes", video_episodes)):
+        if not isinstance(value, int) or value < 1:
+            raise ConfigError(name, value, "must be a positive integer")
+    if video and num_envs > 1:
+        raise ConfigError("num_envs", num_envs, "must be 1 with --video (videos are recorded from one env)")
     configure_jax()
     cfg, model, learner, normalizer, _ = load_run(run_dir)
+    if num_envs > 1:
+        return _evaluate_vector(cfg, model, learner, normalizer, episodes, seed, num_envs, deterministic), None
     # render_mode only when a video is wanted: an env whose constructor takes no render_mode still evaluates
     env = gym.make(cfg.env, **cfg.env_kwargs, **({"render_mode": "rgb_array"} if video else {}))
+    policy = Policy(cfg, model, learner.params, normalizer, env.observation_space, env.action_space, seed)
     video_dir = None
     if video:
-        try:
-            env.reset(seed=seed)
-            frame = env.render()
-            if frame is None:
-                raise RuntimeError(f"{cfg.env} rendered no frame in rgb_array mode")
-            import moviepy  # noqa: F401
-        except Exception as e:  # noqa: BLE001 - any GL / import failure means no video
-            _quiet_unraisable(sys.unraisablehook)
-            with contextlib.suppress(Exception):
-                env.close()
-            del env
-            gc.collect()
-            raise RenderUnavailable(_HOW_TO_RENDER.format(err=f"{type(e).__name__}: {e}")) from None
+        _check_render(env, cfg.env, seed)
         video_dir = str(Path(run_dir) / "videos")
         os.makedirs(video_dir, exist_ok=True)
-        env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda i: i == 0)
-    policy = jax.jit(lambda p, o: model.mode(model.dist(p, o)))
-    continuous = model.kind == "gaussian"
+        env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda i: i < video_episodes)
     returns = []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
         total, done = 0.0, False
         while not done:
-            o = normalizer.apply_obs(np.asarray(obs, np.float64)[None])
-            a = np.asarray(policy(learner.params, o))[0]
-            a = np.clip(a, env.action_space.low, env.action_space.high) if continuous else int(a)
-            obs, r, term, trunc, _ = env.step(a)
+            a, _ = policy.predict(obs, deterministic=deterministic)
+            obs, r, term, trunc, _ = env.step(a if policy.model.kind == "gaussian" else int(a))
             total += float(r)
             done = term or trunc
         returns.append(total)
     env.close()
     return returns, video_dir
+
+
+def _evaluate_vector(
+    cfg: TrainConfig,
+    model: ActorCritic,
+    learner: Learner,
+    normalizer: Normalizer,
+    episodes: int,
+    seed: int,
+    n: int,
+    deterministic: bool,
+) -> list[float]:
+    from proxrl.policy import Policy
+
+    envs = gym.make_vec(
+        cfg.env,
+        num_envs=n,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+        **cfg.env_kwargs,
+    )
+    space = envs.single_observation_space, envs.single_action_space
+    policy = Policy(cfg, model, learner.params, normalizer, *space, seed)
+    target = np.array([episodes // n + (i < episodes % n) for i in range(n)])
+    counts, totals, returns = np.zeros(n, int), np.zeros(n), []
+    obs, _ = envs.reset(seed=seed)
+    while (counts < target).any():
+        a, _ = policy.predict(obs, deterministic=deterministic)
+        obs, r, term, trunc, _ = envs.step(a)
+        totals += r
+        for i in np.flatnonzero(np.logical_or(term, trunc)):
+            if counts[i] < target[i]:
+                returns.append(float(totals[i]))
+                counts[i] += 1
+            totals[i] = 0.0
+    envs.close()
+    return returns

@@ -76,11 +76,17 @@ def test_runs_are_saved_by_default_and_the_end_says_how_to_eval_resume_and_load(
     p = proxrl("resume", rel, "--total-steps", "512", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     assert f"{rel}: resumed from checkpoint 2 at step 256" in p.stdout
-    assert [int(r["global_step"]) for r in _rows(run)] == [128, 256, 384, 512]
+    rows = _rows(run)
+    assert [int(r["global_step"]) for r in rows] == [128, 256, 384, 512]
+    # the learning rate anneals as in a 4-iteration run from the start: 3e-4 * (1 - i / 4) at iteration i + 1
+    lrs = [float(r["learning_rate"]) for r in rows]
+    assert lrs[2:] == pytest.approx([3e-4 * (1 - 2 / 4), 3e-4 * (1 - 3 / 4)], rel=1e-5), lrs
 
-    # eval reads it; --no-save writes nothing
+    # eval reads it: one env, deterministic as before, or vectorised and stochastic; --no-save writes nothing
     p = proxrl("eval", rel, "--episodes", "2", cwd=tmp_path)
-    assert p.returncode == 0 and "2 episodes: return" in p.stdout, p.stderr
+    assert p.returncode == 0 and "2 episodes: return" in p.stdout and "(deterministic)" in p.stdout, p.stderr
+    p = proxrl("eval", rel, "--episodes", "5", "--num-envs", "2", "--no-deterministic", cwd=tmp_path)
+    assert p.returncode == 0 and "5 episodes: return" in p.stdout and "(stochastic, 2 envs)" in p.stdout, p.stderr
     p = proxrl("train", "--env", "CartPole-v1", "--total-steps", "128", "--no-save", *TINY, cwd=tmp_path)
     assert p.returncode == 0 and "not saved" in p.stdout.splitlines()[0], p.stderr
     assert len(list((tmp_path / "runs").iterdir())) == 1
@@ -233,10 +239,11 @@ def test_make_run_ctrl_c_ends_without_make_error_and_again_resumes(tmp_path):
     assert re.search(r"resumed from checkpoint \d+ at step [\d,]+", out), out
 
 
-def test_one_line_errors_never_tracebacks(tmp_path):
+@pytest.fixture(scope="module")
+def hopper_run(tmp_path_factory) -> Path:
     from proxrl import PPOConfig, TrainConfig, train
 
-    run = tmp_path / "hop"
+    run = tmp_path_factory.mktemp("hopper") / "hop"
     cfg = TrainConfig(
         env="Hopper-v5",
         algo="ppo",
@@ -248,6 +255,25 @@ def test_one_line_errors_never_tracebacks(tmp_path):
         tensorboard=False,
     )
     train(cfg)
+    return run
+
+
+def test_eval_records_several_episodes_with_egl(hopper_run, tmp_path):
+    p = proxrl("eval", str(hopper_run), "--episodes", "3", "--num-envs", "2", "--video", cwd=tmp_path)
+    assert p.returncode == 2 and "num_envs=2" in p.stderr and "--video" in p.stderr
+    _no_traceback(p)
+    p = proxrl(
+        "eval", str(hopper_run), "--episodes", "2", "--video", "--video-episodes", "2", cwd=tmp_path, MUJOCO_GL="egl"
+    )
+    if p.returncode == 2 and "rendering is not available" in p.stderr:
+        _no_traceback(p)
+        pytest.skip(f"no EGL rendering or moviepy here: {p.stderr.strip()}")
+    assert p.returncode == 0, p.stderr
+    assert len(list((hopper_run / "videos").glob("*.mp4"))) == 2
+
+
+def test_one_line_errors_never_tracebacks(hopper_run, tmp_path):
+    run = hopper_run
     p = proxrl("plot", str(run), "--column", "episodic_retrun", "--out", str(tmp_path / "p.png"), cwd=tmp_path)
     assert p.returncode == 2 and "did you mean 'episodic_return'" in p.stderr
     _no_traceback(p)

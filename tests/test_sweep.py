@@ -100,3 +100,23 @@ def test_ray_sweep_on_a_local_loopback_instance(tmp_path):
         assert main(["sweep", str(spec), "--out", str(out), "--backend", "ray"]) == 0
     assert not [w for w in caught if "os.fork()" in str(w.message)], "Ray's start warned about os.fork()"
     _check_sweep(out, trials=2)
+
+
+def test_spec_base_and_cli_import_reach_user_envs_and_kwargs(tmp_path, monkeypatch):
+    from proxrl.experiments.sweep import sweep_units
+
+    (tmp_path / "sweepplug.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('SweepPendulum-v0', entry_point='gymnasium.envs.classic_control.pendulum:PendulumEnv',"
+        " max_episode_steps=200)\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = {
+        "base": {"env": "sweepplug:SweepPendulum-v0", "env_kwargs": {"g": 9.81}, "imports": ["sweepplug"]},
+        "grid": {"algo": ["ppo"]},
+    }
+    ((unit, _),) = sweep_units(spec, tmp_path / "out")
+    assert unit.config.env_kwargs == {"g": 9.81} and unit.config.imports == ("sweepplug",)
+    spec["base"]["imports"] = ["sweepplug_missing"]
+    with pytest.raises(ConfigError, match="imports='sweepplug_missing'"):
+        sweep_units(spec, tmp_path / "out")
