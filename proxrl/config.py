@@ -56,6 +56,9 @@ class PolicyConfig:
     """Initial log standard deviation of the Gaussian policy."""
     state_dependent_std: bool = False
     """If true the log-std is a head of the actor MLP; otherwise a state-independent parameter."""
+    network: str = "mlp"
+    """mlp: the actor and critic MLPs above; another name: a network registered with
+    proxrl.nets.register_network (your own Flax modules; --import the module that registers it)."""
 
 
 @dataclass
@@ -389,6 +392,9 @@ def validate(cfg: TrainConfig) -> None:
     for w in cfg.policy.hidden_sizes:
         _positive("policy.hidden_sizes", w, integer=True)
     _choice("policy.activation", cfg.policy.activation, ("tanh", "relu"))
+    from proxrl.nets import NETWORKS
+
+    _choice("policy.network", cfg.policy.network, ["mlp", *sorted(NETWORKS)])
     if not math.isfinite(cfg.policy.log_std_init):
         raise ConfigError("policy.log_std_init", cfg.policy.log_std_init, "must be finite")
     _positive("clip_obs", cfg.clip_obs)

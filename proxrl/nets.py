@@ -2,11 +2,21 @@
 
 The parameters are a plain dict ``{"actor": ..., "critic": ...}``. :class:`ActorCritic` is a
 static, hashable description of the networks; its methods are pure functions of the parameters.
+
+Networks of your own: subclass :class:`ActorCritic` (Box actions) or :class:`CategoricalActorCritic`
+(Discrete actions) as a frozen dataclass, override ``_actor()`` and ``_critic()`` to return your Flax
+modules, and register a factory with :func:`register_network`; ``PolicyConfig(network="name")`` (or
+``--policy.network name --import mymodule``) then trains it. The protocol: ``_actor()(obs)`` returns
+``(mean, log_std)``, each of shape ``obs.shape[:-1] + (act_dim,)`` (Categorical: ``(logits,)``);
+``_critic()(obs)`` returns shape ``obs.shape[:-1] + (1,)``. A state-independent log-std must be the
+parameter ``params["actor"]["params"]["log_std"]`` (as ours); otherwise set ``state_dependent_std=True``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -17,7 +27,7 @@ from proxrl import distributions as D
 from proxrl.config import PolicyConfig
 from proxrl.proximity.outputs import PolicyOutput
 
-__all__ = ["ActorCritic", "CategoricalActorCritic", "Params", "make_model"]
+__all__ = ["ActorCritic", "CategoricalActorCritic", "NETWORKS", "Params", "make_model", "register_network"]
 
 Params = dict
 
@@ -166,9 +176,41 @@ class CategoricalActorCritic(ActorCritic):
         return jnp.argmax(dist[0], axis=-1)
 
 
+NetworkFactory = Callable[[PolicyConfig, Any, Any], "ActorCritic"]
+
+NETWORKS: dict[str, NetworkFactory] = {}
+"""Registered networks: name -> factory(policy_config, observation_space, action_space) -> ActorCritic."""
+
+
+def register_network(name: str) -> Callable[[NetworkFactory], NetworkFactory]:
+    """Decorator: register ``factory(policy_config, observation_space, action_space) -> ActorCritic`` as
+    ``PolicyConfig.network = name`` (``"mlp"``, the built-in networks, cannot be replaced)."""
+    if not isinstance(name, str) or not name or name == "mlp":
+        raise ValueError(f"network name {name!r} is invalid: a non-empty string other than 'mlp'")
+
+    def deco(factory: NetworkFactory) -> NetworkFactory:
+        NETWORKS[name] = factory
+        return factory
+
+    return deco
+
+
 def make_model(cfg: PolicyConfig, obs_space: object, act_space: object) -> ActorCritic:
-    """A Gaussian actor-critic for a Box action space, a Categorical one for a Discrete space."""
+    """A Gaussian actor-critic for a Box action space, a Categorical one for a Discrete space (or the
+    registered network ``cfg.network``)."""
     import gymnasium as gym
+
+    if cfg.network != "mlp":
+        from proxrl.config import ConfigError
+
+        if cfg.network not in NETWORKS:
+            raise ConfigError("policy.network", cfg.network, f"must be 'mlp' or registered: {sorted(NETWORKS)}")
+        model = NETWORKS[cfg.network](cfg, obs_space, act_space)
+        if not isinstance(model, ActorCritic):
+            raise ConfigError(
+                "policy.network", cfg.network, f"its factory returned {type(model).__name__}, not an ActorCritic"
+            )
+        return model
 
     obs_dim = int(obs_space.shape[0])  # type: ignore[attr-defined]
     if isinstance(act_space, gym.spaces.Discrete):

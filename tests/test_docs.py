@@ -18,3 +18,17 @@ def test_worked_example_registers_and_trains_a_new_statistic():
     from proxrl.proximity import statistics
 
     assert "action_norm" in statistics.REGISTRY
+
+
+def test_custom_network_example_of_docs_extending_trains():
+    doc = Path(__file__).parents[1] / "docs" / "extending.md"
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S) if "register_network" in b]
+    namespace: dict = {}
+    exec(compile(block, str(doc), "exec"), namespace)
+    result = namespace["result"]
+    assert "LayerNorm_0" in result.params["actor"]["params"]["NormedMLP_0"]
+    assert math.isfinite(result.metrics[-1]["losses/total"])
+    assert "charts/log_std" in result.metrics[-1]  # the log-std parameter is where proxrl reads it
+    from proxrl.nets import NETWORKS
+
+    assert "normed" in NETWORKS

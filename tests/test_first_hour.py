@@ -141,6 +141,7 @@ MYMODULE = textwrap.dedent(
     import jax.numpy as jnp
     import numpy as np
 
+    from proxrl.nets import CategoricalActorCritic, register_network
     from proxrl.proximity import register_statistic
 
 
@@ -164,6 +165,11 @@ MYMODULE = textwrap.dedent(
     gym.register("Walk-v0", entry_point=Walk)
 
 
+    @register_network("tiny")
+    def tiny(policy_config, observation_space, action_space):
+        return CategoricalActorCritic(observation_space.shape[0], int(action_space.n), hidden=(8,))
+
+
     @register_statistic("logit_norm", kind="scalar", per_state=False)
     def logit_norm(model, params, obs):
         (logits,) = model.dist(params, obs)
@@ -175,13 +181,15 @@ MYMODULE = textwrap.dedent(
 def test_own_env_kwargs_and_statistic_from_the_cli(tmp_path):
     (tmp_path / "myplug.py").write_text(MYMODULE)
     args = ["train", "--env", "myplug:Walk-v0", "--env-kwargs", "size=5", "--algo", "pc-ppo"]
-    args += ["--proximity.statistic", "logit_norm", "--import", "myplug", "--total-steps", "256", *TINY]
+    args += ["--proximity.statistic", "logit_norm", "--import", "myplug", "--policy.network", "tiny"]
+    args += ["--total-steps", "256", *TINY]
     p = proxrl(*args, "--run-dir", "runs/walk", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     meta = json.loads((tmp_path / "runs/walk/config.json").read_text())
     assert meta["config"]["env_kwargs"] == {"size": 5} and meta["config"]["imports"] == ["myplug"]
     assert "(5,)" in meta["obs_space"]
     assert "proximity/logit_norm/k" in _rows(tmp_path / "runs/walk")[0]
+    assert meta["config"]["policy"]["network"] == "tiny"
     # eval and resume find the module and the kwargs in the run (the constructor takes no render_mode)
     p = proxrl("eval", "runs/walk", "--episodes", "2", cwd=tmp_path)
     assert p.returncode == 0 and "2 episodes: return" in p.stdout, p.stderr
