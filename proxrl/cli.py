@@ -39,6 +39,11 @@ class TrainArgs:
     """W&B project of --track."""
     wandb_entity: str | None = None
     """W&B entity (team or user) of --track (default: yours)."""
+    eval_every: int = 0
+    """Every this many iterations, evaluate the policy in deterministic episodes of its own env (logged under
+    eval/ in RUN/eval.csv, TensorBoard and W&B; checkpoint_every is lowered to divide it); 0: never."""
+    eval_episodes: int = 5
+    """Episodes of each --eval-every evaluation."""
 
 
 @dataclass
@@ -244,6 +249,20 @@ def _describe_steps(cfg: TrainConfig) -> str:
     return text + (f", seeds {cfg.seed}..{cfg.seed + cfg.num_seeds - 1}" if cfg.num_seeds > 1 else "")
 
 
+def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
+    """``cfg`` with a checkpoint at every ``every``-th iteration (what --eval-every evaluates)."""
+    if not cfg.run_dir:
+        raise ConfigError("eval_every", every, "needs a saved run (it evaluates the run's checkpoints): drop --no-save")
+    if cfg.num_seeds > 1:
+        raise ConfigError("eval_every", every, "is for single-seed runs (num_seeds 1)")
+    if not isinstance(every, int) or every < 0:
+        raise ConfigError("eval_every", every, "must be an integer >= 0")
+    ck = math.gcd(cfg.checkpoint_every, every) if cfg.checkpoint_every else every
+    if ck != cfg.checkpoint_every:
+        print(f"--eval-every {every}: checkpoint_every set to {ck} (was {cfg.checkpoint_every})")
+    return dataclasses.replace(cfg, checkpoint_every=ck)
+
+
 def _resume_point(run_dir: str) -> tuple[TrainConfig, int, int]:
     """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from."""
     import json
@@ -293,6 +312,14 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(cfg))
         elif not args.save:
             cfg = dataclasses.replace(cfg, run_dir=None)
+        evaluator = None
+        if args.eval_every:
+            cfg = _with_eval_checkpoints(cfg, args.eval_every)
+            from proxrl.periodic_eval import PeriodicEval
+
+            evaluator = PeriodicEval(
+                cfg.run_dir or "", args.eval_every, args.eval_episodes, tensorboard=cfg.tensorboard
+            )
         where = f"run dir {cfg.run_dir}" if cfg.run_dir else "not saved (--no-save)"
         print(f"proxrl train: {cfg.algo} on {cfg.env}, {_describe_steps(cfg)}; {where}", flush=True)
         tracker = None
@@ -300,12 +327,20 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
             from proxrl.tracking import WandbTracker
 
             tracker = WandbTracker(cfg, args.wandb_project, args.wandb_entity)
-            callback = tracker.log
+        if tracker is not None or evaluator is not None:
+
+            def callback(iteration: int, metrics: dict[str, float]) -> None:
+                row = evaluator(iteration, metrics) if evaluator is not None else None
+                if tracker is not None:
+                    tracker.log(iteration, metrics | {k: v for k, v in (row or {}).items() if k.startswith("eval/")})
+
         try:
             result = train(cfg, callback)
         finally:
             if tracker is not None:
                 tracker.finish()
+            if evaluator is not None:
+                evaluator.close()
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)

@@ -17,9 +17,10 @@ from proxrl.config import TrainConfig
 from proxrl.envs import Normalizer
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
+from proxrl.policy import Policy
 from proxrl.train import load_run
 
-__all__ = ["evaluate", "RenderUnavailable"]
+__all__ = ["evaluate", "run_episodes", "RenderUnavailable"]
 
 
 class RenderUnavailable(RuntimeError):
@@ -79,7 +80,6 @@ def evaluate(
     episodes are not over-counted); env i is seeded ``seed + i``. With one env episode j is seeded
     ``seed + j``. ``video`` records the first ``video_episodes`` episodes to RUN_DIR/videos (one env only)."""
     from proxrl.config import ConfigError
-    from proxrl.policy import Policy
 
     for name, value in (("episodes", episodes), ("num_envs", num_envs), ("video_episodes", video_episodes)):
         if not isinstance(value, int) or value < 1:
@@ -99,18 +99,29 @@ def evaluate(
         video_dir = str(Path(run_dir) / "videos")
         os.makedirs(video_dir, exist_ok=True)
         env = gym.wrappers.RecordVideo(env, video_dir, episode_trigger=lambda i: i < video_episodes)
-    returns = []
+    returns, _ = run_episodes(policy, env, episodes, seed, deterministic)
+    env.close()
+    return returns, video_dir
+
+
+def run_episodes(
+    policy: Policy, env: gym.Env, episodes: int, seed: int, deterministic: bool = True
+) -> tuple[list[float], list[int]]:
+    """``episodes`` episodes of ``policy`` in ``env`` (episode j reset with seed ``seed + j``): their returns
+    and lengths."""
+    returns, lengths = [], []
     for ep in range(episodes):
         obs, _ = env.reset(seed=seed + ep)
-        total, done = 0.0, False
+        total, steps, done = 0.0, 0, False
         while not done:
             a, _ = policy.predict(obs, deterministic=deterministic)
             obs, r, term, trunc, _ = env.step(a if policy.model.kind == "gaussian" else int(a))
             total += float(r)
+            steps += 1
             done = term or trunc
         returns.append(total)
-    env.close()
-    return returns, video_dir
+        lengths.append(steps)
+    return returns, lengths
 
 
 def _evaluate_vector(
@@ -123,8 +134,6 @@ def _evaluate_vector(
     n: int,
     deterministic: bool,
 ) -> list[float]:
-    from proxrl.policy import Policy
-
     envs = gym.make_vec(
         cfg.env,
         num_envs=n,

@@ -346,6 +346,7 @@ def _wandb_records(path: Path) -> list:
 def test_track_logs_to_weights_and_biases_offline(tmp_path):
     pytest.importorskip("wandb", reason="pip install 'proxrl[wandb]'")
     args = ["train", "--env", "CartPole-v1", "--algo", "ppo", "--total-steps", "256", *TINY, "--track"]
+    args += ["--eval-every", "1", "--eval-episodes", "2"]
     p = proxrl(*args, "--run-dir", "runs/tracked", cwd=tmp_path, WANDB_MODE="offline", WANDB_SILENT="true")
     assert p.returncode == 0, p.stderr
     (run_file,) = (tmp_path / "runs/tracked/wandb").glob("offline-run-*/run-*.wandb")
@@ -355,8 +356,16 @@ def test_track_logs_to_weights_and_biases_offline(tmp_path):
     history = [{key(i): json.loads(i.value_json) for i in r.history.item} for r in records if kind(r) == "history"]
     assert [h["global_step"] for h in history] == [128, 256]
     assert all("charts/episodic_return" in h and "losses/entropy" in h for h in history)
+    assert all(h["eval/episodes"] == 2 and h["eval/return_mean"] > 0 for h in history)  # --eval-every 1
     (run,) = [r.run for r in records if kind(r) == "run"]
     config = {i.key: json.loads(i.value_json) for i in run.config.update}
     assert config["env"] == "CartPole-v1" and config["algo"] == "ppo" and run.display_name == "tracked"
-    # the run directory is written as without tracking
-    assert len(_rows(tmp_path / "runs/tracked")) == 2
+    # the run directory is written as without tracking, with eval.csv and eval/ in TensorBoard
+    run_dir = tmp_path / "runs/tracked"
+    assert len(_rows(run_dir)) == 2
+    with open(run_dir / "eval.csv") as fh:
+        evals = list(csv.DictReader(fh))
+    assert [int(r["global_step"]) for r in evals] == [128, 256] and all(r["episodes"] == "2" for r in evals)
+    assert list((run_dir / "tb").glob("*.eval"))
+    meta = json.loads((run_dir / "config.json").read_text())
+    assert meta["config"]["checkpoint_every"] == 1  # lowered so that every evaluated iteration has a checkpoint
