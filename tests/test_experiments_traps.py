@@ -121,3 +121,44 @@ def test_progress_reports_current_steps_per_second_eta_and_plain_lines(monkeypat
     assert lines[0].startswith("train: 1,000/10,000 steps (10%)")
     assert lines[-1] == "train: 10,000/10,000 steps (100%) | 364 steps/s | return 40.0 | ETA 0s"
     assert format_duration(75) == "1m15s" and format_duration(4000) == "1h06m" and format_duration(math.nan) == "?"
+
+
+def test_reproduce_takes_user_envs_kwargs_and_imports(tmp_path, monkeypatch):
+    import proxrl.experiments.reproduce as rep
+
+    (tmp_path / "repplug.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('RepPendulum-v0', entry_point='gymnasium.envs.classic_control.pendulum:PendulumEnv',"
+        " max_episode_steps=200)\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    seen = []
+
+    def run_units(units, workers):
+        seen.extend(units)
+        for u in units:
+            steps = np.arange(1, u.config.num_iterations + 1) * u.config.batch_size
+            _write_metrics(u.run_dir / "metrics.csv", steps, np.random.default_rng(u.seed))
+
+    monkeypatch.setattr(rep, "run_units", run_units)
+    argv = ["reproduce", "hopper", "--seeds", "1", "--total-steps", "4096", "--env", "repplug:RepPendulum-v0"]
+    argv += ["--env-kwargs", "g=9.81", "--import", "repplug", "--methods", "ppo", "pc-ppo"]
+    assert main(argv) == 0
+    assert {u.method for u in seen} == {"ppo", "pc-ppo"}
+    assert all(u.config.env == "repplug:RepPendulum-v0" and u.config.env_kwargs == {"g": 9.81} for u in seen)
+    assert all(u.config.imports == ("repplug",) for u in seen)
+
+
+def test_make_run_installs_the_core_and_make_test_the_test_extras(tmp_path):
+    import subprocess
+
+    root = Path(__file__).parents[1]
+    venv = f"VENV={tmp_path / 'v'}"
+    run = subprocess.run(["make", "-n", "-C", str(root), "run", venv], capture_output=True, text=True, check=True)
+    assert "pip install --progress-bar off -e ." in run.stdout and ".[" not in run.stdout
+    assert "about 1.1 GB" in run.stdout and "minutes" in run.stdout
+    test = subprocess.run(["make", "-n", "-C", str(root), "test", venv], capture_output=True, text=True, check=True)
+    assert '-e ".[test]"' in test.stdout and "mkdocs build --strict" in test.stdout and "pytest" in test.stdout
+    ci = (root / ".ci" / "run").read_text()
+    assert ci.strip().splitlines()[-1] == "make test"
