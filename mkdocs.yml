@@ -12,6 +12,7 @@ nav:
   - Getting started: getting-started.md
   - Command line: cli.md
   - Your own env, statistic, network: extending.md
+  - In your own training loop: use-in-your-loop.md
   - Proximity constraints: proximity.md
   - Algorithms: algorithms.md
   - Reliability: reliability.md

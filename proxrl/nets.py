@@ -8,8 +8,8 @@ Networks of your own: subclass :class:`ActorCritic` (Box actions) or :class:`Cat
 modules, and register a factory with :func:`register_network`; ``PolicyConfig(network="name")`` (or
 ``--policy.network name --import mymodule``) then trains it. The protocol: ``_actor()(obs)`` returns
 ``(mean, log_std)``, each of shape ``obs.shape[:-1] + (act_dim,)`` (Categorical: ``(logits,)``);
-``_critic()(obs)`` returns shape ``obs.shape[:-1] + (1,)``. A state-independent log-std must be the
-parameter ``params["actor"]["params"]["log_std"]`` (as ours); otherwise set ``state_dependent_std=True``.
+``_critic()(obs)`` returns shape ``obs.shape[:-1] + (1,)``. :meth:`ActorCritic.outputs` turns them
+into the :class:`proxrl.proximity.PolicyOutput` the losses and statistics read.
 """
 
 from __future__ import annotations

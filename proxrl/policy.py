@@ -98,7 +98,8 @@ def load(run_dir: Path | str, seed: int = 0) -> Policy:
     ``seed`` seeds the sampling of ``predict(..., deterministic=False)``. The modules the run listed in
     ``imports`` are imported first. Raises :class:`proxrl.checkpoint.CheckpointError` when ``run_dir``
     holds no checkpoint."""
-    from proxrl.train import configure_jax, load_run
+    from proxrl._jax_setup import configure_jax
+    from proxrl.train import load_run
 
     configure_jax()
     cfg, model, learner, normalizer, _ = load_run(run_dir)

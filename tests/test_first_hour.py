@@ -142,7 +142,7 @@ MYMODULE = textwrap.dedent(
     import numpy as np
 
     from proxrl.nets import CategoricalActorCritic, register_network
-    from proxrl.proximity import register_statistic
+    from proxrl.proximity import statistics
 
 
     class Walk(gym.Env):
@@ -170,10 +170,9 @@ MYMODULE = textwrap.dedent(
         return CategoricalActorCritic(observation_space.shape[0], int(action_space.n), hidden=(8,))
 
 
-    @register_statistic("logit_norm", kind="scalar", per_state=False)
-    def logit_norm(model, params, obs):
-        (logits,) = model.dist(params, obs)
-        return jnp.mean(jnp.sum(logits**2, axis=-1))
+    @statistics.register("logit_norm", kind="scalar", per_state=False)
+    def logit_norm(out):
+        return jnp.mean(jnp.sum(out.logits**2, axis=-1))
     """
 )
 
