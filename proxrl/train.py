@@ -45,6 +45,7 @@ from proxrl.learner import build_learner
 from proxrl.logger import RunLogger, metric_key
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
+from proxrl.progress import Progress
 from proxrl.rollout import Collector, ModelError
 from proxrl.rundir import choose_checkpoints, new_run_id, read_run_config, run_id_of
 
@@ -118,7 +119,9 @@ def train(
         )
     configure_jax()
     with _StopOnSignal() as stop:  # from before the envs start, so that no signal goes unanswered
-        envs = make_vec_env(cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes)
+        envs = make_vec_env(
+            cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes, env_kwargs=cfg.env_kwargs
+        )
         try:
             return _train(cfg, envs, callback, resume, stop, checkpoint)
         finally:
@@ -294,7 +297,8 @@ def _train(
 
     start = time.perf_counter() - elapsed_before
     schedule = CheckpointSchedule(cfg.checkpoint_every, cfg.checkpoint_seconds, start_iteration)
-    progress = _Progress(cfg.total_steps, cfg.progress, collector.global_step)
+    # the bar's total is the steps the iterations make (total_steps rounded down to whole batches)
+    progress = _Progress(cfg.num_iterations * cfg.batch_size, cfg.progress, collector.global_step, seeds=S)
     interrupted = False
     T, E = cfg.onpolicy.num_steps, cfg.num_envs
     try:
@@ -335,7 +339,7 @@ def _train(
             if loggers and schedule.due(it + 1, last, stop.requested):
                 checkpoint(it + 1)
                 schedule.done(it + 1)
-            progress.update(global_step, S * global_step / elapsed, float(np.mean(recent)) if recent else math.nan)
+            progress.update(global_step, float(np.mean(recent)) if recent else math.nan)
             for row in rows if callback is not None else ():
                 callback(it, row)
             if stop.requested and not last:
@@ -395,32 +399,9 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
     return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
 
 
-class _Progress:
-    """A rich progress bar: steps, SPS and the recent mean return (no-op when disabled)."""
-
-    def __init__(self, total: int, enabled: bool, completed: int = 0) -> None:
-        self._p = None
-        if not enabled:
-            return
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-        self._p = Progress(
-            TextColumn("[bold]train"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TextColumn("{task.fields[sps]:>6.0f} sps  return {task.fields[ret]:>8.1f}"),
-            TimeRemainingColumn(),
-        )
-        self._task = self._p.add_task("train", total=total, completed=completed, sps=0.0, ret=math.nan)
-        self._p.start()
-
-    def update(self, step: int, sps: float, ret: float) -> None:
-        if self._p is not None:
-            self._p.update(self._task, completed=step, sps=sps, ret=ret)
-
-    def close(self) -> None:
-        if self._p is not None:
-            self._p.stop()
+class _Progress(Progress):
+    """The loop's progress display (:class:`proxrl.progress.Progress`: current steps/s, ETA, plain lines
+    when stdout is not a terminal)."""
 
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
@@ -438,7 +419,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
         )
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
-    envs = make_vec_env(cfg.env, 1, cfg.env_backend)
+    envs = make_vec_env(cfg.env, 1, cfg.env_backend, env_kwargs=cfg.env_kwargs)
     model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
     obs_dim, act_dim = model.obs_dim, model.act_dim
     now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}
