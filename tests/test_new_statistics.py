@@ -24,7 +24,7 @@ def model_params():
 def test_value_variance_is_the_batch_variance_of_v(model_params):
     model, params, obs = model_params
     v = np.asarray(model.value(params, obs), np.float64)
-    got = float(statistics.REGISTRY["value_variance"](model, params, obs))
+    got = float(statistics.REGISTRY["value_variance"](model.outputs(params, obs)))
     assert got == pytest.approx(np.mean((v - v.mean()) ** 2), rel=1e-4)
     assert got > 0
 
@@ -34,7 +34,7 @@ def test_marginal_action_entropy_matches_a_numpy_computation_and_a_sample_estima
     mu, ls = (np.asarray(x, np.float64) for x in model.dist(params, obs))
     cov = np.cov(mu.T, bias=True) + np.diag(np.mean(np.exp(2 * ls), axis=0))
     hand = 0.5 * np.log(np.linalg.det(2 * np.pi * np.e * cov))
-    got = float(statistics.REGISTRY["marginal_action_entropy"](model, params, obs))
+    got = float(statistics.REGISTRY["marginal_action_entropy"](model.outputs(params, obs)))
     assert got == pytest.approx(hand, rel=1e-4)
     # the Gaussian with the marginal's covariance upper-bounds the marginal's entropy: check against a
     # Monte-Carlo estimate of H[p(a)], p(a) = mean_s N(a; mu(s), sigma(s)^2)
@@ -49,7 +49,8 @@ def test_marginal_action_entropy_matches_a_numpy_computation_and_a_sample_estima
 
 def test_marginal_action_entropy_grows_with_state_dependence(model_params):
     model, params, obs = model_params
-    f = statistics.REGISTRY["marginal_action_entropy"]
+    stat = statistics.REGISTRY["marginal_action_entropy"]
+    f = lambda model, p, obs: stat(model.outputs(p, obs))
     flat = jax.tree.map(lambda p: p * 0.0 if p.shape == (64, 2) else p, params)
     # a state-independent N(0, I) policy: the marginal is N(0, I), entropy log(2 pi e) for 2 dims
     assert float(f(model, flat, obs)) == pytest.approx(np.log(2 * np.pi * np.e), rel=1e-5)

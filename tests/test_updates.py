@@ -4,6 +4,7 @@ Notation: ``loss = -L`` is what proxrl minimises, so eq. (2) theta_t + rho grad 
 theta_t - lr * grad(loss), and eq. (4) is theta_t - lr * (grad(loss) + k grad_theta d(f(anchor), f(theta))).
 """
 
+import dataclasses
 import functools
 
 import jax
@@ -13,20 +14,32 @@ import optax
 import pytest
 from jax.flatten_util import ravel_pytree
 
-from proxrl.algos.ppo import Batch, ppo_loss
+import proxrl.proximity as px
+from proxrl.algos.ppo import ppo_loss
+from proxrl.batch import Batch, Rollout
 from proxrl.config import ConstraintConfig, ExactConfig, PolicyConfig, PPOConfig, TrainConfig
 from proxrl.distributions import gaussian_kl, gaussian_log_prob
-from proxrl.onpolicy import Rollout, make_update
-from proxrl.proximity import advance_anchors, init_constraint_states, proximity_penalty
-from proxrl.train import build_learner
-from proxrl.updates.exact import exact_step, proximal_solve
+from proxrl.learner import build_learner
+from proxrl.onpolicy import make_update
+from proxrl.updates.common import advance_anchors
+from proxrl.updates.exact import exact_step
 from proxrl.updates.fast import fast_objective, fast_step
 
 OBS_DIM, ACT_DIM, B = 3, 2, 16
 LOG_2PI_E = np.log(2.0 * np.pi * np.e)
 
 
-def build(constraint=None, *, optimizer="adam", lr=3e-4, max_grad_norm=0.5, num_steps=8, num_minibatches=1):
+def make_config(
+    constraint=None,
+    *,
+    update="fast",
+    exact=None,
+    optimizer="adam",
+    lr=3e-4,
+    max_grad_norm=0.5,
+    num_steps=8,
+    num_minibatches=1,
+):
     ppo = PPOConfig(
         num_steps=num_steps,
         num_minibatches=num_minibatches,
@@ -36,16 +49,22 @@ def build(constraint=None, *, optimizer="adam", lr=3e-4, max_grad_norm=0.5, num_
         anneal_lr=False,
         max_grad_norm=max_grad_norm,
     )
-    cfg = TrainConfig(
+    return TrainConfig(
         algo="ppo" if constraint is None else "pc-ppo",
         num_envs=2,
         total_steps=4 * 2 * num_steps,
         ppo=ppo,
         policy=PolicyConfig(hidden_sizes=(8,)),
         proximity=constraint if constraint is not None else ConstraintConfig(),
+        update=update,
+        exact=exact if exact is not None else ExactConfig(),
         progress=False,
     )
-    return build_learner(cfg, OBS_DIM, ACT_DIM)
+
+
+def build(constraint=None, **kw):
+    """(model, step context, learner) of a tiny PPO / PC-PPO learner, through proxrl.learner.build_learner."""
+    return build_learner(make_config(constraint, **kw), OBS_DIM, ACT_DIM)
 
 
 def perturb(params, scale=0.2, seed=1, log_std_shift=0.0):
@@ -86,9 +105,9 @@ def ema_anchor_states(ctx, learner, obs):
     """Constraint states whose EMA anchor is 0.5 theta_a + 0.5 theta_b, both different from theta."""
     p_a = perturb(learner.params, 0.3, seed=7, log_std_shift=0.4)
     p_b = perturb(learner.params, 0.3, seed=8, log_std_shift=0.2)
-    states = init_constraint_states(ctx.constraints, ctx.model, p_a, obs)
-    stats = proximity_penalty(ctx.constraints, states, ctx.model, p_b, obs)[2]
-    return advance_anchors(ctx.constraints, states, p_b, stats, "step"), p_a, p_b
+    states = ctx.constraints.init(p_a, ctx.policy_fn, obs)
+    _, auxes = ctx.constraints.penalty(states, p_b, ctx.policy_fn, obs)
+    return advance_anchors(ctx, states, p_b, auxes, "step"), p_a, p_b
 
 
 # ---------------------------------------------------------------------------------------------
@@ -199,7 +218,7 @@ K0_CONSTRAINTS = {
 def test_k_zero_fast_step_is_plain_ppo_bit_for_bit(name):
     model, ctx0, l0 = build(K0_CONSTRAINTS[name])
     _, ctxp, lp = build(None)
-    assert len(ctx0.constraints) == (1 if name.endswith("-kept") else 0)
+    assert len(ctx0.constraints.constraints) == (1 if name.endswith("-kept") else 0)
     assert_trees_equal(l0.params, lp.params)
     p0, o0, c0 = l0.params, l0.opt_state, l0.constraints
     pp, op, cp = lp.params, lp.opt_state, lp.constraints
@@ -238,7 +257,7 @@ def _rollout(seed=0, T=8, N=2):
 def _train_two_iterations(name):
     """Params and Adam state after 2 jitted iterations (GAE, 2 epochs x 2 minibatches, anchors, k)."""
     _, ctx, learner = build(K0_CONSTRAINTS[name] if name else None, num_minibatches=2)
-    update = make_update(ctx, 4, 0.99, 0.95)
+    update = make_update(ctx, 0.99, 0.95)
     for it in range(2):
         learner, metrics = update(learner, _rollout(it))
     return jax.device_get((learner.params, learner.opt_state, metrics["losses/policy_loss"]))
@@ -263,25 +282,26 @@ def test_distribution_kl_previous_is_the_kl_penalty_ppo_loss():
     model, ctx, learner = build(cfg)
     old = learner.params
     batch = make_batch(model, old)
-    states = init_constraint_states(ctx.constraints, model, old, batch.obs)
+    states = ctx.constraints.init(old, ctx.policy_fn, batch.obs)
     new = perturb(old, 0.2, seed=3, log_std_shift=0.3)
 
     mu_o, ls_o = model.dist(old, batch.obs)
     kl_fn = lambda p: jnp.mean(gaussian_kl(mu_o, ls_o, *model.dist(p, batch.obs)))  # KL(pi_old || pi_theta)
     kl = float(kl_fn(new))
-    penalty = float(proximity_penalty(ctx.constraints, states, model, new, batch.obs)[0])
+    penalty = float(ctx.constraints.penalty(states, new, ctx.policy_fn, batch.obs)[0])
     assert penalty == pytest.approx(k * kl, rel=1e-5)
     # the direction matters: KL(pi_theta || pi_old) is measurably different
     kl_reverse = float(jnp.mean(gaussian_kl(*model.dist(new, batch.obs), mu_o, ls_o)))
     assert abs(kl - kl_reverse) > 0.05 * kl
 
-    ppo_cfg = ctx.ppo
+    ppo_cfg = make_config(cfg).ppo
     kl_ppo = lambda p: ppo_loss(model, p, batch, ppo_cfg)[0] + k * kl_fn(p)
     assert float(fast_objective(ctx, new, states, batch)[0]) == pytest.approx(float(kl_ppo(new)), rel=1e-5)
     g = jax.grad(lambda p: fast_objective(ctx, p, states, batch)[0])(new)
     assert_trees_close(g, jax.grad(kl_ppo)(new), rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.filterwarnings("ignore:.*makes the penalty's gradient zero")
 def test_previous_anchor_per_step_follows_the_iterate():
     cfg = ConstraintConfig(statistic="distribution", distance="kl", anchor="previous", anchor_every="step", k=0.3)
     model, ctx, learner = build(cfg)
@@ -293,36 +313,101 @@ def test_previous_anchor_per_step_follows_the_iterate():
 
 
 # ---------------------------------------------------------------------------------------------
+# f = theta (every parameter), d = squared, anchor = previous per iteration: an L2 pull to the last iterate
+
+
+def _l2_pull(ctx, k, update):
+    """``ctx`` with the one constraint k * mean((theta~ - theta)^2) over all n parameters, theta~ the last iterate."""
+
+    def policy_fn(params, obs):
+        del obs
+        return px.PolicyOutput(mean=ravel_pytree(params)[0])
+
+    con = px.constraint("mean_action", "squared", px.anchors.previous(), k=k, name="l2")
+    return dataclasses.replace(
+        ctx,
+        policy_fn=policy_fn,
+        constraints=px.combine(con),
+        anchor_every=("iteration",),
+        update=update,
+        exact=ExactConfig(max_steps=100),
+    )
+
+
+@pytest.mark.parametrize("update", ["fast", "exact"])
+def test_l2_pull_to_the_last_iterate_with_sgd(update):
+    # fast: eq. (4), theta_t - lr (grad loss + 2 k (theta_t - theta~) / n);
+    # exact: argmin ||theta - z||^2 / (2 lr) + (k / n) ||theta - theta~||^2 = (z + c theta~) / (1 + c), c = 2 k lr / n
+    k, lr = 50.0, 0.05
+    model, ctx, learner = build(**_exact(1.0), optimizer="sgd", lr=lr, max_grad_norm=1e6)
+    ctx = _l2_pull(ctx, k, update)
+    params = learner.params
+    flat, unravel = ravel_pytree(params)
+    n = flat.size
+    batch = make_batch(model, params)
+    anchor = perturb(params, 0.05, seed=4)
+    states = ctx.constraints.init(anchor, ctx.policy_fn, batch.obs)
+    step = fast_step if update == "fast" else exact_step
+    new, _, new_states, metrics = step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(0))
+    g = ravel_pytree(jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params))[0]
+    a = ravel_pytree(anchor)[0]
+    if update == "fast":
+        expected = flat - lr * (g + 2 * k * (flat - a) / n)
+    else:
+        c = 2 * k * lr / n
+        assert c < 1  # the fixed-point iteration contracts
+        expected = (flat - lr * g + c * a) / (1 + c)
+        # (proximity/inner_fallback is 1 here, spuriously: see test_core_exact's float32 xfail)
+        assert "proximity/inner_fallback" in metrics
+    assert_trees_close(new, unravel(expected), rtol=1e-5, atol=1e-6)
+    # the pull is a sizeable part of the step, and per-iteration anchors do not move within the iteration
+    assert float(jnp.max(jnp.abs(expected - (flat - lr * g)))) > 1e-3
+    assert_trees_equal(new_states[0].anchor.params, anchor)
+    assert float(metrics["proximity/l2/distance"]) == pytest.approx(float(jnp.mean((a - flat) ** 2)), rel=1e-5)
+
+
+@pytest.mark.parametrize("update", ["fast", "exact"])
+def test_l2_pull_anchor_is_the_last_iterate_after_an_iteration(update):
+    _, ctx, learner = build(**_exact(1.0), optimizer="sgd", lr=0.05, max_grad_norm=1e6)
+    ctx = _l2_pull(ctx, 50.0, update)
+    obs = jnp.zeros((4, OBS_DIM))
+    learner = learner._replace(constraints=ctx.constraints.init(perturb(learner.params, 0.05), ctx.policy_fn, obs))
+    learner, metrics = make_update(ctx, 0.99, 0.95)(learner, _rollout(0))
+    assert_trees_equal(learner.constraints[0].anchor.params, learner.params)
+    assert np.isfinite(float(metrics["proximity/l2/distance"])) and float(metrics["proximity/l2/distance"]) > 0
+
+
+# ---------------------------------------------------------------------------------------------
 # Exact update (Algorithm 1)
 
 
 def _exact(k=0.0, statistic="entropy", anchor="ema", **exact):
-    """An exact-update constraint; k = 0 gets a schedule that keeps it (and its ExactConfig) in the step."""
+    """build() arguments of an exact-update run with one constraint; k = 0 gets a schedule that keeps the
+    constraint (and so the exact step) in the update."""
     magnitude = dict(magnitude="linear", k_final=1.0) if k == 0 else {}
-    return ConstraintConfig(
-        statistic=statistic, anchor=anchor, decay=0.5, k=k, update="exact", exact=ExactConfig(**exact), **magnitude
-    )
+    constraint = ConstraintConfig(statistic=statistic, anchor=anchor, decay=0.5, k=k, **magnitude)
+    return dict(constraint=constraint, update="exact", exact=ExactConfig(**exact))
 
 
 @pytest.mark.parametrize("noise", [0.0, 0.5], ids=["no-noise", "noise"])
 def test_exact_step_k_zero_sgd_is_plain_gradient_ascent_eq2(noise):
     # with k = 0, U's maximiser is z = theta_t + rho grad L; the inner loop (step 1.0) reaches it from any start
     lr = 0.05
-    model, ctx, learner = build(_exact(0.0, noise=noise), optimizer="sgd", lr=lr, max_grad_norm=1e6)
-    assert ctx.constraints[0].cfg.exact.noise == noise
+    model, ctx, learner = build(**_exact(0.0, noise=noise), optimizer="sgd", lr=lr, max_grad_norm=1e6)
+    assert ctx.update == "exact" and ctx.exact.noise == noise
     params = learner.params
     batch = make_batch(model, params)
     new, _, _, metrics = exact_step(ctx, params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1))
     g = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
     assert_trees_close(new, jax.tree.map(lambda p, gg: p - lr * gg, params, g), rtol=1e-5, atol=1e-6)
-    assert float(optax.global_norm(jax.tree.map(jnp.subtract, new, params))) > 1e-3
+    assert float(optax.tree.norm(jax.tree.map(jnp.subtract, new, params))) > 1e-3
     assert float(metrics["proximity/inner_steps"]) <= 3
 
 
 def test_exact_step_k_zero_adam_is_the_adam_step():
     lr = 0.01
-    model, ctx, learner = build(_exact(0.0), optimizer="adam", lr=lr, max_grad_norm=1e6)
-    assert len(ctx.constraints) == 1
+    model, ctx, learner = build(**_exact(0.0), optimizer="adam", lr=lr, max_grad_norm=1e6)
+    assert len(ctx.constraints.constraints) == 1 and ctx.update == "exact"
     params = learner.params
     batch = make_batch(model, params)
     args = (params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1))
@@ -332,7 +417,7 @@ def test_exact_step_k_zero_adam_is_the_adam_step():
     assert_trees_equal(opt_exact, opt_fast)
     # and by hand: the first Adam step is -lr * g / (|g| + eps) (m_hat = g, v_hat = g^2)
     g = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
-    eps = ctx.ppo.adam_eps
+    eps = make_config().ppo.adam_eps
     assert_trees_close(
         new_exact, jax.tree.map(lambda p, gg: p - lr * gg / (jnp.abs(gg) + eps), params, g), rtol=1e-5, atol=1e-6
     )
@@ -346,12 +431,12 @@ def test_exact_step_with_a_linear_statistic_solves_eq3_in_closed_form(optimizer)
     P = lr for SGD and lr / (|g| + eps) on the first Adam step."""
     k, lr = 2.0, 0.05
     model, ctx, learner = build(
-        _exact(k, statistic="log_std", max_steps=100, tol=1e-7), optimizer=optimizer, lr=lr, max_grad_norm=1e6
+        **_exact(k, statistic="log_std", max_steps=100, tol=1e-7), optimizer=optimizer, lr=lr, max_grad_norm=1e6
     )
     params = learner.params
     batch = make_batch(model, params)
     anchor_params = perturb(params, 0.0, log_std_shift=np.array([0.5, -0.7]))
-    states = init_constraint_states(ctx.constraints, model, anchor_params, batch.obs)
+    states = ctx.constraints.init(anchor_params, ctx.policy_fn, batch.obs)
     new, _, _, metrics = exact_step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(1))
 
     g = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
@@ -359,7 +444,7 @@ def test_exact_step_with_a_linear_statistic_solves_eq3_in_closed_form(optimizer)
         z = jax.tree.map(lambda p, gg: p - lr * gg, params, g)
         P = jnp.full((ACT_DIM,), lr)
     else:
-        eps = ctx.ppo.adam_eps
+        eps = make_config().ppo.adam_eps
         z = jax.tree.map(lambda p, gg: p - lr * gg / (jnp.abs(gg) + eps), params, g)
         P = lr / (jnp.abs(g["actor"]["params"]["log_std"]) + eps)
     c = 2.0 * k * P / ACT_DIM
@@ -384,7 +469,7 @@ def _quadratic_problem():
     return f32(a), f32(z), f32(theta0), flat
 
 
-def test_proximal_solve_converges_to_the_closed_form_of_a_quadratic_u():
+def test_proximal_map_converges_to_the_closed_form_of_a_quadratic_u():
     # penalty(theta) = k (a^T theta - c)^2 with P = rho I: minimise ||theta - z||^2 / (2 rho) + penalty, i.e.
     # (I + 2 rho k a a^T) theta = z + 2 rho k c a
     k, c, rho = 1.5, 0.7, 0.4
@@ -396,13 +481,14 @@ def test_proximal_solve_converges_to_the_closed_form_of_a_quadratic_u():
     expected = np.linalg.solve(np.eye(5) + 2 * rho * k * np.outer(av, av), zv + 2 * rho * k * c * av)
     lam_max = 1 + 2 * rho * k * av @ av
     step = 1.0 / lam_max  # converges for step * lam_max < 2
-    theta, steps, change = proximal_solve(penalty, z, precond, theta0, step, 1e-7, 2000)
+    theta, info = px.proximal_map(penalty, z, precond, theta0, step_size=step, tol=1e-7, max_steps=2000)
     np.testing.assert_allclose(flat(jax.tree.map(np.asarray, theta)), expected, rtol=1e-4, atol=1e-5)
-    assert int(steps) < 2000 and float(change) <= 1e-7
+    assert int(info.inner_steps) < 2000 and float(info.change) <= 1e-7
+    assert float(info.fallback) == 0.0  # with step 1 / lambda_max the residual never grows
     assert np.abs(expected - zv).max() > 0.1  # the penalty moved the solution away from z
 
 
-def test_proximal_solve_with_a_diagonal_preconditioner():
+def test_proximal_map_with_a_diagonal_preconditioner():
     # (P^-1 + 2 k a a^T) theta = P^-1 z + 2 k c a
     k, c = 1.0, -0.5
     a, z, theta0, flat = _quadratic_problem()
@@ -411,24 +497,26 @@ def test_proximal_solve_with_a_diagonal_preconditioner():
     penalty = lambda t: k * (dot(t) - c) ** 2
     av, zv, Pv = flat(a), flat(z), flat(P)
     expected = np.linalg.solve(np.diag(1 / Pv) + 2 * k * np.outer(av, av), zv / Pv + 2 * k * c * av)
-    theta, steps, _ = proximal_solve(penalty, z, P, theta0, 0.5, 1e-7, 2000)
+    theta, info = px.proximal_map(penalty, z, P, theta0, step_size=0.5, tol=1e-7, max_steps=2000)
     np.testing.assert_allclose(flat(jax.tree.map(np.asarray, theta)), expected, rtol=1e-4, atol=1e-5)
-    assert int(steps) < 2000
+    assert int(info.inner_steps) < 2000
 
 
-def test_proximal_solve_stops_at_max_steps():
+def test_proximal_map_stops_at_max_steps():
     a, z, theta0, _ = _quadratic_problem()
     precond = jax.tree.map(jnp.ones_like, z)
-    theta, steps, _ = proximal_solve(lambda t: jnp.sum(t["u"] ** 2), z, precond, theta0, 0.1, 1e-12, 3)
-    assert int(steps) == 3
+    theta, info = px.proximal_map(
+        lambda t: jnp.sum(t["u"] ** 2), z, precond, theta0, step_size=0.1, tol=1e-12, max_steps=3
+    )
+    assert int(info.inner_steps) == 3 and float(info.fallback) == 0.0
     # three steps of theta <- theta - 0.1 (theta - z) from 0 on v (no penalty there): (1 - 0.9^3) z
     np.testing.assert_allclose(np.asarray(theta["v"]), (1 - 0.9**3) * np.asarray(z["v"]), rtol=1e-5)
 
 
 def test_exact_noise_changes_the_start_and_is_reproducible_for_a_key():
     s, sigma = 0.1, 0.1
-    noisy = build(_exact(0.5, noise=sigma, max_steps=1, step_size=s), optimizer="sgd", lr=0.05)
-    clean = build(_exact(0.5, noise=0.0, max_steps=1, step_size=s), optimizer="sgd", lr=0.05)
+    noisy = build(**_exact(0.5, noise=sigma, max_steps=1, step_size=s), optimizer="sgd", lr=0.05)
+    clean = build(**_exact(0.5, noise=0.0, max_steps=1, step_size=s), optimizer="sgd", lr=0.05)
     model, ctx_n, learner = noisy
     _, ctx_c, learner_c = clean
     assert_trees_equal(learner.params, learner_c.params)
