@@ -269,27 +269,13 @@ def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
 
 def _resume_point(run_dir: str, checkpoint: str | None = None) -> tuple[TrainConfig, int, int]:
     """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from."""
-    import json
-
     from proxrl.checkpoint import load_checkpoint
-    from proxrl.config import from_dict
-    from proxrl.rundir import read_run_config
-    from proxrl.train import GROUP_FILE, _resume_checkpoints, seed_configs
+    from proxrl.rundir import resume_checkpoints, resume_config, seed_configs
 
-    if not str(run_dir):
-        raise ConfigError("run_dir", run_dir, "must name the run directory to resume")
-    run = Path(run_dir)
-    if not run.is_dir():
+    if str(run_dir) and not Path(run_dir).is_dir():
         raise ConfigError("run_dir", run_dir, "does not exist; give the folder of a run written by proxrl train")
-    group = run / GROUP_FILE
-    if group.exists():
-        if checkpoint is not None:
-            raise ConfigError("checkpoint", checkpoint, "applies to one run; a group of seeds resumes together")
-        cfg = from_dict(json.loads(group.read_text())["config"])
-    else:
-        cfg = from_dict(read_run_config(run, Path(checkpoint) if checkpoint is not None else None))
-    cfg = dataclasses.replace(cfg, run_dir=run_dir)
-    meta = load_checkpoint(_resume_checkpoints(seed_configs(cfg), checkpoint)[0])["meta"]
+    cfg = resume_config(run_dir, checkpoint)
+    meta = load_checkpoint(resume_checkpoints(seed_configs(cfg), checkpoint)[0])["meta"]
     return cfg, int(meta["iteration"]), int(meta["global_step"])
 
 

@@ -17,6 +17,8 @@ of the run carries the same id in its metadata. Resume:
 from __future__ import annotations
 
 import csv
+import dataclasses
+import io
 import json
 import uuid
 import warnings
@@ -29,10 +31,13 @@ from proxrl.checkpoint import (
     atomic_write_bytes,
     checkpoint_files,
     checkpoint_iteration,
+    latest_checkpoint,
     load_checkpoint,
     scan_checkpoints,
     set_aside,
 )
+from proxrl.config import ConfigError, TrainConfig, from_dict
+from proxrl.logger import metric_key
 
 __all__ = [
     "CONFIG_FILE",
@@ -42,6 +47,13 @@ __all__ = [
     "run_id_of",
     "choose_checkpoints",
     "describe_run_dir",
+    "GROUP_FILE",
+    "check_spaces_match",
+    "holds_run",
+    "resume_checkpoints",
+    "resume_config",
+    "seed_configs",
+    "truncate_metrics",
 ]
 
 CONFIG_FILE = "config.json"
@@ -242,3 +254,90 @@ def _use_explicit(run_dir: Path, path: Path, check: Any) -> Path:
             stacklevel=4,
         )
     return path
+
+
+# --- the layout of a run or of a group of seeds (``run_dir/seed<s>``) and what resume reads from it
+
+GROUP_FILE = "group.json"
+
+
+def seed_configs(cfg: TrainConfig) -> list[TrainConfig]:
+    """The single-seed run of each seed of ``cfg`` (``cfg`` itself when ``num_seeds`` is 1): seed
+    ``cfg.seed + i`` writes to ``run_dir/seed<seed>``."""
+    if cfg.num_seeds == 1:
+        return [cfg]
+    out = []
+    for i in range(cfg.num_seeds):
+        seed = cfg.seed + i
+        run_dir = str(Path(cfg.run_dir) / f"seed{seed}") if cfg.run_dir else None
+        out.append(dataclasses.replace(cfg, seed=seed, num_seeds=1, run_dir=run_dir))
+    return out
+
+
+def holds_run(run_dir: Path) -> bool:
+    if (run_dir / GROUP_FILE).exists():
+        return True
+    metrics = run_dir / "metrics.csv"
+    return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
+
+
+def resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None = None) -> list[Path]:
+    """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
+    latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
+    cfg = members[0]
+    n = cfg.checkpoint_every
+    every = f"every {n} iteration{'s' if n > 1 else ''}" if n else "at the end"
+    if cfg.checkpoint_seconds:
+        every += f" and every {cfg.checkpoint_seconds:g} s"
+    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
+
+
+def resume_config(run_dir: Path | str, checkpoint: Path | str | None = None) -> TrainConfig:
+    """The config of the run (or group of seeds) in ``run_dir`` that a resume continues, with ``run_dir``
+    set; ``checkpoint`` names one checkpoint file of a single run."""
+    if not str(run_dir):
+        raise ConfigError("run_dir", str(run_dir), "must name the run directory to resume")
+    group = Path(run_dir) / GROUP_FILE
+    if group.exists():
+        if checkpoint is not None:
+            raise ConfigError("checkpoint", str(checkpoint), "applies to one run; a group of seeds resumes together")
+        cfg = from_dict(json.loads(group.read_text())["config"])
+    else:
+        cfg = from_dict(read_run_config(Path(run_dir), Path(checkpoint) if checkpoint is not None else None))
+    return dataclasses.replace(cfg, run_dir=str(run_dir))
+
+
+def check_spaces_match(path: Path, saved: dict[str, Any], now: dict[str, Any]) -> None:
+    if (saved["obs_space"], saved["act_space"]) != (now["obs_space"], now["act_space"]):
+        raise CheckpointError(
+            f"{path} was written for observation space {saved['obs_space']} and action space {saved['act_space']}, "
+            f"but the environment has {now['obs_space']} and {now['act_space']}"
+        )
+
+
+def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
+    """Drop rows of ``metrics.csv`` after ``iteration`` (written after the last checkpoint); return the rest."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+        fh.seek(0)
+        header = next(csv.reader(fh), None)
+    # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
+    complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
+    kept = [r for r in complete if int(r["iteration"]) <= iteration]
+    if len(kept) < len(rows):
+        torn = len(rows) - len(complete)
+        warnings.warn(
+            f"{path}: dropped {len(rows) - len(kept)} row(s) written after the checkpoint of iteration {iteration}"
+            + (f" ({torn} torn by a kill mid-write)" if torn else ""),
+            stacklevel=3,
+        )
+    if header is not None:
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(header)
+        for r in kept:
+            w.writerow([r[c] for c in header])
+        atomic_write_bytes(path, buf.getvalue().encode())
+    return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]

@@ -6,9 +6,6 @@ running normalisation) with one jitted update per iteration (:func:`proxrl.onpol
 
 from __future__ import annotations
 
-import csv
-import dataclasses
-import io
 import json
 import math
 import signal
@@ -33,7 +30,6 @@ from proxrl.checkpoint import (
     CheckpointError,
     CheckpointSchedule,
     atomic_write_bytes,
-    latest_checkpoint,
     load_checkpoint,
     restore_learner,
     save_checkpoint,
@@ -42,12 +38,22 @@ from proxrl.checkpoint import (
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import Normalizer, make_vec_env
 from proxrl.learner import build_learner
-from proxrl.logger import RunLogger, metric_key
+from proxrl.logger import RunLogger
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
 from proxrl.progress import Progress
 from proxrl.rollout import Collector, ModelError
-from proxrl.rundir import choose_checkpoints, new_run_id, read_run_config, run_id_of
+from proxrl.rundir import (
+    GROUP_FILE,
+    check_spaces_match,
+    holds_run,
+    new_run_id,
+    resume_checkpoints,
+    resume_config,
+    run_id_of,
+    seed_configs,
+    truncate_metrics,
+)
 
 __all__ = [
     "train",
@@ -111,7 +117,7 @@ def train(
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
     if resume and run_dir is None:
         raise ConfigError("run_dir", None, "resume needs the run directory of the run to continue")
-    if not resume and run_dir is not None and _holds_run(run_dir):
+    if not resume and run_dir is not None and holds_run(run_dir):
         raise ConfigError(
             "run_dir",
             str(run_dir),
@@ -136,51 +142,8 @@ def resume(
     """Continue the run (or group of seeds) in ``run_dir`` from its newest intact checkpoint (or from
     ``checkpoint``), bit-identically where envs allow. Damaged newer files are renamed aside and named
     in a :class:`proxrl.rundir.CheckpointFallback` warning; another run's checkpoint is refused."""
-    if not str(run_dir):
-        raise ConfigError("run_dir", str(run_dir), "must name the run directory to resume")
-    group = Path(run_dir) / GROUP_FILE
-    if group.exists():
-        if checkpoint is not None:
-            raise ConfigError("checkpoint", str(checkpoint), "applies to one run; a group of seeds resumes together")
-        cfg = from_dict(json.loads(group.read_text())["config"])
-    else:
-        cfg = from_dict(read_run_config(Path(run_dir), Path(checkpoint) if checkpoint is not None else None))
-    cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
+    cfg = resume_config(run_dir, checkpoint)
     return train(cfg, callback, resume=True, checkpoint=checkpoint)
-
-
-GROUP_FILE = "group.json"
-
-
-def seed_configs(cfg: TrainConfig) -> list[TrainConfig]:
-    """The single-seed run of each seed of ``cfg`` (``cfg`` itself when ``num_seeds`` is 1): seed
-    ``cfg.seed + i`` writes to ``run_dir/seed<seed>``."""
-    if cfg.num_seeds == 1:
-        return [cfg]
-    out = []
-    for i in range(cfg.num_seeds):
-        seed = cfg.seed + i
-        run_dir = str(Path(cfg.run_dir) / f"seed{seed}") if cfg.run_dir else None
-        out.append(dataclasses.replace(cfg, seed=seed, num_seeds=1, run_dir=run_dir))
-    return out
-
-
-def _holds_run(run_dir: Path) -> bool:
-    if (run_dir / GROUP_FILE).exists():
-        return True
-    metrics = run_dir / "metrics.csv"
-    return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
-
-
-def _resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None = None) -> list[Path]:
-    """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
-    latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
-    cfg = members[0]
-    n = cfg.checkpoint_every
-    every = f"every {n} iteration{'s' if n > 1 else ''}" if n else "at the end"
-    if cfg.checkpoint_seconds:
-        every += f" and every {cfg.checkpoint_seconds:g} s"
-    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
 
 
 class _StopOnSignal:
@@ -248,11 +211,11 @@ def _train(
 
     raw = collector.reset([m.seed for m in members])
     if resume:
-        paths = _resume_checkpoints(members, explicit)
+        paths = resume_checkpoints(members, explicit)
         cks = [load_checkpoint(p) for p in paths]
         loops, env_states, learners = [], [], []
         for s, (path, ck) in enumerate(zip(paths, cks, strict=True)):
-            _check_spaces_match(path, ck["meta"], metas[s])
+            check_spaces_match(path, ck["meta"], metas[s])
             if ck["loop"] is None:
                 raise CheckpointError(f"{path} holds no rollout state (written by an older proxrl); it cannot resume")
             learners.append(restore_learner(built[s][2], ck["learner"], path))
@@ -363,42 +326,6 @@ def _train(
     return Result(cfg, model, learner, normalizers[0], [], group_dir, interrupted, members=results)
 
 
-def _check_spaces_match(path: Path, saved: dict[str, Any], now: dict[str, Any]) -> None:
-    if (saved["obs_space"], saved["act_space"]) != (now["obs_space"], now["act_space"]):
-        raise CheckpointError(
-            f"{path} was written for observation space {saved['obs_space']} and action space {saved['act_space']}, "
-            f"but the environment has {now['obs_space']} and {now['act_space']}"
-        )
-
-
-def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
-    """Drop rows of ``metrics.csv`` after ``iteration`` (written after the last checkpoint); return the rest."""
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-        fh.seek(0)
-        header = next(csv.reader(fh), None)
-    # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
-    complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
-    kept = [r for r in complete if int(r["iteration"]) <= iteration]
-    if len(kept) < len(rows):
-        torn = len(rows) - len(complete)
-        warnings.warn(
-            f"{path}: dropped {len(rows) - len(kept)} row(s) written after the checkpoint of iteration {iteration}"
-            + (f" ({torn} torn by a kill mid-write)" if torn else ""),
-            stacklevel=3,
-        )
-    if header is not None:
-        buf = io.StringIO()
-        w = csv.writer(buf)
-        w.writerow(header)
-        for r in kept:
-            w.writerow([r[c] for c in header])
-        atomic_write_bytes(path, buf.getvalue().encode())
-    return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
-
-
 class _Progress(Progress):
     """The loop's progress display (:class:`proxrl.progress.Progress`: current steps/s, ETA, plain lines
     when stdout is not a terminal)."""
@@ -424,7 +351,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
     obs_dim, act_dim = model.obs_dim, model.act_dim
     now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}
     envs.close()
-    _check_spaces_match(path, ck["meta"], now)
+    check_spaces_match(path, ck["meta"], now)
     model, _, template = build_learner(cfg, obs_dim, act_dim, model)
     learner = restore_learner(template, ck["learner"], path)
     normalizer = _normalizer(cfg, obs_dim)

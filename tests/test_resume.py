@@ -130,7 +130,7 @@ def test_checkpoint_for_other_spaces_is_refused(tmp_path):
 
 
 def test_a_row_torn_by_a_kill_is_dropped_even_if_its_iteration_field_survived(tmp_path):
-    from proxrl.train import truncate_metrics
+    from proxrl.rundir import truncate_metrics
 
     path = tmp_path / "metrics.csv"
     path.write_text("global_step,iteration,loss\n512,1,0.5\n1024,2,0.25\n1536,3,0.1\n2048,1")  # torn "2048,12,..."

@@ -11,7 +11,8 @@ from proxrl import ConstraintConfig, PPOConfig, TrainConfig, train
 from proxrl.checkpoint import latest_checkpoint
 from proxrl.config import ConfigError, validate
 from proxrl.onpolicy import Rollout, split_seeds
-from proxrl.train import load_run, resume, seed_configs
+from proxrl.rundir import seed_configs
+from proxrl.train import load_run, resume
 
 TIME = {"sps", "time"}
 
