@@ -320,20 +320,9 @@ def test_a_missing_policy_output_field_raises_naming_it(stat, out, field):
         con.init({}, lambda params, obs: out, OBS_BATCH)
 
 
-_TUPLE_BUG = pytest.mark.xfail(
-    strict=True,
-    raises=AttributeError,
-    reason="entropy and distribution read out.is_categorical before outputs.require's type check, so a "
-    "non-PolicyOutput raises AttributeError instead of the documented TypeError",
-)
-
-
 @pytest.mark.parametrize(
     "stat",
-    [
-        pytest.param(s, marks=_TUPLE_BUG) if s in ("entropy", "distribution") else s
-        for s in sorted(px.statistics.REGISTRY)
-    ],
+    [s for s in sorted(px.statistics.REGISTRY)],
 )
 def test_a_statistic_given_something_else_than_a_policy_output_raises_type_error(stat):
     old_style = (jnp.zeros((B, ACT)), jnp.zeros((B, ACT)))  # the (mean, log_std) tuple of ActorCritic.dist
@@ -395,12 +384,6 @@ def test_combine_of_nothing_is_a_zero_penalty():
     assert float(total) == 0.0 and auxes == () and cs.metrics(auxes) == {}
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="combine suffixes by per-name counters only: a constraint already named 'entropy_1' followed by two "
-    "'entropy' ones gives names ['entropy_1', 'entropy', 'entropy_1'], so their metric keys collide",
-)
 def test_combine_names_are_unique_even_when_a_suffix_is_taken():
     a = px.constraint("entropy", "squared", px.anchors.previous(), name="entropy_1")
     b = px.constraint("entropy", "squared", px.anchors.previous())

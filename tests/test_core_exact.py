@@ -98,13 +98,6 @@ def test_proximal_map_of_the_l2_pull_matches_the_closed_form(k):
         assert float(info.fallback) == (1.0 if c.max() > 1 else 0.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="in float32 the fixed-point phase reports a divergence that is rounding noise: once ||G|| reaches "
-    "~eps_f32 ||theta|| (above the absolute tol 1e-7 for ~100 parameters of size ~1), a rounding-level r_new > r "
-    "counts as 'grew', so L-BFGS runs and info.fallback = 1 although the map contracts by c = 0.054",
-)
 def test_float32_contracting_l2_pull_reports_no_fallback():
     n, lr, k = 93, 0.05, 50.0  # the size of test_updates' tiny actor-critic; c = 2 k lr / n = 0.054
     rng = np.random.default_rng(0)
@@ -121,12 +114,6 @@ def test_float32_contracting_l2_pull_reports_no_fallback():
     assert float(info.fallback) == 0.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="proximal_map runs one L-BFGS step even with fallback_steps=0 (lcond's `i == 0` forces the first "
-    "iteration), although ExactConfig documents 0 as 'none' and the docstring 'at most fallback_steps steps'",
-)
 def test_fallback_steps_zero_takes_no_lbfgs_step():
     penalty, _, theta_t, _, z = _entropy_problem(100.0, dtype=jnp.float32)
     P = jnp.full((A,), 0.5, jnp.float32)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from proxrl.config import PolicyConfig, PPOConfig, TrainConfig
-from proxrl.onpolicy import Rollout, gae, make_update
 from proxrl.learner import build_learner
+from proxrl.onpolicy import Rollout, gae, make_update
 
 
 def reference_gae(rewards, values, dones, last_value, gamma, lam):

@@ -3,7 +3,8 @@
 Each case (PPO, PC-PPO fast and exact, SGD and RMSprop, several constraints with every anchor and
 magnitude, A2C, a Categorical policy, a state-dependent std with an entropy bonus, two seeds in one
 process, resume) must give the same parameter bytes and the same metric values as
-``tests/golden/golden.json`` (metrics added later may appear beside them). Regenerate it only for a change meant to alter the numbers:
+``tests/golden/golden.json`` (metrics added later may appear beside them). Regenerate it only for a
+change meant to alter the numbers:
 ``python -m tests.golden.cases --record`` (and say so in the CHANGELOG).
 """
 

@@ -20,10 +20,10 @@ from proxrl import ConstraintConfig, PPOConfig, TrainConfig
 from proxrl.config import ConfigError
 from proxrl.envs import Normalizer
 from proxrl.jax_envs import EnvState
+from proxrl.learner import build_learner
 from proxrl.nets import ActorCritic
 from proxrl.ondevice import JaxNormalizer, make_rollout, make_trainer, train_on_device
 from proxrl.rollout import Collector
-from proxrl.learner import build_learner
 
 LIMIT = 5  # time limit of the point mass
 BOUND = 0.6  # it terminates beyond |x| > BOUND

@@ -357,8 +357,7 @@ def test_l2_pull_to_the_last_iterate_with_sgd(update):
         c = 2 * k * lr / n
         assert c < 1  # the fixed-point iteration contracts
         expected = (flat - lr * g + c * a) / (1 + c)
-        # (proximity/inner_fallback is 1 here, spuriously: see test_core_exact's float32 xfail)
-        assert "proximity/inner_fallback" in metrics
+        assert float(metrics["proximity/inner_fallback"]) == 0.0  # a contraction: no L-BFGS
     assert_trees_close(new, unravel(expected), rtol=1e-5, atol=1e-6)
     # the pull is a sizeable part of the step, and per-iteration anchors do not move within the iteration
     assert float(jnp.max(jnp.abs(expected - (flat - lr * g)))) > 1e-3

@@ -102,13 +102,12 @@ def ema_statistic(decay: float) -> Anchor:
 
     def statistic(state: StatisticEmaState, stat_at: Callable[[Any], Any], current: Any) -> Any:
         del stat_at
-        n = state.count.astype(jnp.float32)
-        scale = 1.0 - jnp.asarray(decay, jnp.float32) ** n
-        value = jax.tree.map(
-            lambda m, c: jnp.where(state.count > 0, m / jnp.where(state.count > 0, scale, 1.0), c),
-            state.mean,
-            current,
-        )
-        return jax.lax.stop_gradient(value)
+
+        def debias(m: jax.Array, c: jax.Array) -> jax.Array:
+            dtype = m.dtype if jnp.issubdtype(m.dtype, jnp.floating) else jnp.float32
+            scale = 1.0 - jnp.asarray(decay, dtype) ** state.count.astype(dtype)
+            return jnp.where(state.count > 0, m / jnp.where(state.count > 0, scale, 1.0), c)
+
+        return jax.lax.stop_gradient(jax.tree.map(debias, state.mean, current))
 
     return Anchor(init, update, statistic, "ema_statistic", tracks_params=False)

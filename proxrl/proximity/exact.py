@@ -18,9 +18,11 @@ With SGD, P = rho and this is eq. (3) exactly; with penalty = 0 it is the inner 
 theta <- theta - a G(theta) with the residual G(theta) = (theta - z) + P grad penalty(theta), until the
 change a ||G|| is below ``tol`` or ``max_steps`` is hit. With a = 1 this is a fixed-point
 iteration; it contracts only when P times the penalty's curvature is below 1 (for the entropy with
-the squared distance, when 2 k sum(P) < 1). A step whose residual grows (or is not finite) is
-never taken: the solver then switches to L-BFGS (``optax.lbfgs``, zoom line search) on V in the
-scaled coordinates u = (theta - z) / sqrt(P), whose curvature is the identity plus the penalty's,
+the squared distance, when 2 k sum(P) < 1). A step whose residual more than doubles (or is not
+finite) is never taken, and a phase that ends with a larger residual than it began with counts as
+diverged too (residuals below 16 eps (||theta_0|| + ||z||) are rounding noise, not growth): the solver
+then switches, from the better of theta_0 and the last iterate, to L-BFGS (``optax.lbfgs``, zoom line
+search) on V in the scaled coordinates u = (theta - z) / sqrt(P), whose curvature is the identity plus the penalty's,
 for at most ``fallback_steps`` steps. :class:`ExactInfo` reports the steps, the final residual and
 whether the fallback ran, so the inner loop never diverges silently.
 
@@ -104,15 +106,18 @@ def proximal_map(
         return jax.tree.map(lambda t, zz, p, gg: (t - zz) + p * gg, theta, z, precond, g)
 
     dtype = jax.tree.leaves(theta0)[0].dtype
+    # residuals below this are rounding noise of the dtype, not growth
+    floor = 16 * jnp.finfo(dtype).eps * (_norm(theta0) + _norm(z))
 
-    # phase 1: theta <- theta - a G(theta), never taking a step whose residual grows
+    # phase 1: theta <- theta - a G(theta); a step whose residual more than doubles (above the rounding
+    # floor) or is not finite is not taken and ends the phase
     def body(carry: tuple) -> tuple:
         theta, G, r, i, _, grew = carry
         new = jax.tree.map(lambda t, gg: t - step_size * gg, theta, G)
         change = _norm(jax.tree.map(jnp.subtract, new, theta))
         G_new = residual(new)
         r_new = _norm(G_new)
-        ok = jnp.isfinite(r_new) & ((r_new <= r) | (step_size * r_new <= tol))
+        ok = jnp.isfinite(r_new) & ((r_new <= 2 * r) | (r_new <= floor))
         keep = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
         return keep(new, theta), keep(G_new, G), jnp.where(ok, r_new, r), i + 1, change, ~ok
 
@@ -121,8 +126,14 @@ def proximal_map(
         return (i < max_steps) & (change > tol) & ~grew
 
     G0 = residual(theta0)
-    init = (theta0, G0, _norm(G0), jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype), jnp.zeros((), bool))
+    r0 = _norm(G0)
+    init = (theta0, G0, r0, jnp.zeros((), jnp.int32), jnp.asarray(jnp.inf, dtype), jnp.zeros((), bool))
     theta, G, r, steps, change, grew = jax.lax.while_loop(cond, body, init)
+    # a slow divergence (contraction factor between 1 and 2) ends with more residual than it started with
+    grew = grew | ((r > r0) & (r > floor))
+    worse = r > r0  # restart from the better of the start and the last iterate
+    theta = jax.tree.map(lambda t, t0: jnp.where(worse, t0, t), theta, theta0)
+    r = jnp.where(worse, r0, r)
 
     # phase 2 (only when a step's residual grew): L-BFGS on V(u) = 1/2 ||u||^2 + penalty(z + sqrt(P) u)
     def fallback(args: tuple) -> tuple:
@@ -147,7 +158,7 @@ def proximal_map(
             u, s, i, _ = c
             g = optax.tree_utils.tree_get(s, "grad")
             err = _norm(jax.tree.map(jnp.multiply, root, g))
-            return (i == 0) | ((i < fallback_steps) & (err > tol))
+            return (i < fallback_steps) & ((i == 0) | (err > tol))
 
         lstate = (u0, opt.init(u0), jnp.zeros((), jnp.int32), change)
         u, _, n, last = jax.lax.while_loop(lcond, lbody, lstate)

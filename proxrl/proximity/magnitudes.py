@@ -15,6 +15,7 @@ caller's choice (proxrl's trainer: once per iteration).
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
@@ -56,7 +57,7 @@ def _start(k0: float) -> Callable[[], MagnitudeState]:
 
 
 def _check_k(k: float, who: str) -> None:
-    if not (isinstance(k, (int, float)) and 0.0 <= float(k) < float("inf")):
+    if not (isinstance(k, numbers.Real) and not isinstance(k, bool) and 0.0 <= float(k) < float("inf")):
         raise ValueError(f"magnitudes.{who}: k={k!r} must be a finite number >= 0")
 
 
@@ -130,7 +131,7 @@ def as_magnitude(k: float | Callable[[jax.Array], Any] | Magnitude) -> Magnitude
     """A float is :func:`constant`, a callable :func:`schedule`, a :class:`Magnitude` itself."""
     if isinstance(k, Magnitude):
         return k
-    if isinstance(k, (int, float)) and not isinstance(k, bool):
+    if isinstance(k, numbers.Real) and not isinstance(k, bool):
         return constant(float(k))
     if callable(k):
         return schedule(k)
