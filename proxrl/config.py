@@ -8,14 +8,14 @@ message names the field, the value and what is allowed.
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import math
 import os
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from proxrl.plugins import EnvKwargs, Imports, import_modules
+from proxrl.errors import ConfigError, closest
+from proxrl.plugins import NETWORKS, EnvKwargs, Imports, import_modules
 
 __all__ = [
     "A2CConfig",
@@ -28,22 +28,6 @@ __all__ = [
     "TrainConfig",
     "closest",
 ]
-
-
-class ConfigError(ValueError):
-    """A configuration value is invalid. The message names the field, the value and what is allowed."""
-
-    def __init__(self, field_name: str, value: Any, allowed: str) -> None:
-        self.field = field_name
-        self.value = value
-        self.allowed = allowed
-        super().__init__(f"{field_name}={value!r} is invalid: {allowed}")
-
-
-def closest(name: str, options: list[str] | tuple[str, ...]) -> str:
-    """Return ' (did you mean X?)' for the closest option to ``name``, or ''."""
-    match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
-    return f" (did you mean {match[0]!r}?)" if match else ""
 
 
 @dataclass
@@ -385,8 +369,6 @@ def validate(cfg: TrainConfig) -> None:
     for w in cfg.policy.hidden_sizes:
         _positive("policy.hidden_sizes", w, integer=True)
     _choice("policy.activation", cfg.policy.activation, ("tanh", "relu"))
-    from proxrl.nets import NETWORKS
-
     _choice("policy.network", cfg.policy.network, ["mlp", *sorted(NETWORKS)])
     if not math.isfinite(cfg.policy.log_std_init):
         raise ConfigError("policy.log_std_init", cfg.policy.log_std_init, "must be finite")

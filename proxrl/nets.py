@@ -14,9 +14,7 @@ into the :class:`proxrl.proximity.PolicyOutput` the losses and statistics read.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import flax.linen as nn
 import jax
@@ -25,6 +23,7 @@ import numpy as np
 
 from proxrl import distributions as D
 from proxrl.config import PolicyConfig
+from proxrl.plugins import NETWORKS, register_network
 from proxrl.proximity.outputs import PolicyOutput
 
 __all__ = ["ActorCritic", "CategoricalActorCritic", "NETWORKS", "Params", "make_model", "register_network"]
@@ -174,25 +173,6 @@ class CategoricalActorCritic(ActorCritic):
 
     def mode(self, dist: tuple[jax.Array]) -> jax.Array:  # type: ignore[override]
         return jnp.argmax(dist[0], axis=-1)
-
-
-NetworkFactory = Callable[[PolicyConfig, Any, Any], "ActorCritic"]
-
-NETWORKS: dict[str, NetworkFactory] = {}
-"""Registered networks: name -> factory(policy_config, observation_space, action_space) -> ActorCritic."""
-
-
-def register_network(name: str) -> Callable[[NetworkFactory], NetworkFactory]:
-    """Decorator: register ``factory(policy_config, observation_space, action_space) -> ActorCritic`` as
-    ``PolicyConfig.network = name`` (``"mlp"``, the built-in networks, cannot be replaced)."""
-    if not isinstance(name, str) or not name or name == "mlp":
-        raise ValueError(f"network name {name!r} is invalid: a non-empty string other than 'mlp'")
-
-    def deco(factory: NetworkFactory) -> NetworkFactory:
-        NETWORKS[name] = factory
-        return factory
-
-    return deco
 
 
 def make_model(cfg: PolicyConfig, obs_space: object, act_space: object) -> ActorCritic:

@@ -11,13 +11,15 @@ from __future__ import annotations
 import importlib
 import json
 import sys
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Annotated, Any
 
 import tyro
 
-__all__ = ["EnvKwargs", "Imports", "import_modules", "parse_env_kwargs", "env_module"]
+from proxrl.errors import ConfigError
+
+__all__ = ["NETWORKS", "EnvKwargs", "Imports", "env_module", "import_modules", "parse_env_kwargs", "register_network"]
 
 
 def parse_env_kwargs(pairs: Iterable[str]) -> dict[str, Any]:
@@ -25,8 +27,6 @@ def parse_env_kwargs(pairs: Iterable[str]) -> dict[str, Any]:
 
     Each value is read as JSON when it parses (numbers, true/false, null, lists) and kept as a string
     otherwise."""
-    from proxrl.config import ConfigError
-
     out: dict[str, Any] = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
@@ -69,8 +69,6 @@ def import_modules(names: Iterable[str], field: str = "imports") -> None:
     """Import each module (the current directory is on the path, as for ``python -m``).
 
     Raises :class:`proxrl.config.ConfigError` naming the module when it cannot be imported."""
-    from proxrl.config import ConfigError
-
     cwd = str(Path.cwd())
     if cwd not in sys.path and "" not in sys.path:
         sys.path.insert(0, cwd)
@@ -81,3 +79,23 @@ def import_modules(names: Iterable[str], field: str = "imports") -> None:
             raise ConfigError(field, name, f"must be an importable Python module ({type(e).__name__}: {e})") from None
         except Exception as e:  # noqa: BLE001 - the user's module failed while importing
             raise ConfigError(field, name, f"raised {type(e).__name__} while being imported: {e}") from None
+
+
+NetworkFactory = Callable[[Any, Any, Any], Any]
+"""``factory(policy_config, observation_space, action_space) -> proxrl.nets.ActorCritic``."""
+
+NETWORKS: dict[str, NetworkFactory] = {}
+"""Registered networks: name -> factory(policy_config, observation_space, action_space) -> ActorCritic."""
+
+
+def register_network(name: str) -> Callable[[NetworkFactory], NetworkFactory]:
+    """Decorator: register ``factory(policy_config, observation_space, action_space) -> ActorCritic`` as
+    ``PolicyConfig.network = name`` (``"mlp"``, the built-in networks, cannot be replaced)."""
+    if not isinstance(name, str) or not name or name == "mlp":
+        raise ValueError(f"network name {name!r} is invalid: a non-empty string other than 'mlp'")
+
+    def deco(factory: NetworkFactory) -> NetworkFactory:
+        NETWORKS[name] = factory
+        return factory
+
+    return deco
