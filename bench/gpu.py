@@ -93,12 +93,12 @@ def worker_ondevice(args: argparse.Namespace) -> dict[str, Any]:
     r = train_on_device(cfg, iterations_per_call=K)
     wall = time.perf_counter() - t0
     rets = [m["charts/episodic_return"] for m in r.metrics if m["charts/episodes"] > 0]
-    steady = r.call_s[1:]
+    steady = r.timing.call_s[1:]
     return {
         "kind": "ondevice",
         "contender": f"on-device MJX {'PPO' if args.algo == 'ppo' else 'PC-PPO fast'} {N}x{T}",
         "algo": args.algo,
-        "device": r.device,
+        "device": r.timing.device,
         "num_envs": N,
         "num_steps": T,
         "num_minibatches": args.num_minibatches,
@@ -106,11 +106,11 @@ def worker_ondevice(args: argparse.Namespace) -> dict[str, Any]:
         "iterations_per_call": K,
         "batch": cfg.batch_size,
         "steps": cfg.num_iterations * cfg.batch_size,
-        "sps": r.steady_sps,
-        "sps_incl_first_call": cfg.num_iterations * cfg.batch_size / sum(r.call_s),
-        "compile_s": r.compile_s,
-        "init_s": r.init_s,
-        "first_call_s": r.call_s[0],
+        "sps": r.timing.steady_sps(cfg),
+        "sps_incl_first_call": cfg.num_iterations * cfg.batch_size / sum(r.timing.call_s),
+        "compile_s": r.timing.compile_s,
+        "init_s": r.timing.init_s,
+        "first_call_s": r.timing.call_s[0],
         "steady_call_s": statistics.median(steady) if steady else float("nan"),
         "wall_s": wall,
         "episodic_return_last": rets[-1] if rets else float("nan"),

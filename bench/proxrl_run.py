@@ -79,7 +79,7 @@ def main() -> None:
 
     # proxrl/__init__ re-exports the function ``train``, which shadows the submodule attribute
     ptrain = importlib.import_module("proxrl.train")
-    from proxrl.config import ConstraintConfig, PPOConfig, TrainConfig
+    from proxrl.config import PPOConfig, TrainConfig
 
     update_times: list[float] = []
     inner = {"env": 0.0, "policy": 0.0, "logging": 0.0}  # cumulative s in env.step / policy call / writes

@@ -188,6 +188,30 @@ def _mean_var(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     return mean, np.add.reduce(np.multiply(d, d, out=d), axis=0) / n, n
 
 
+def merge_moments(mean: Any, var: Any, count: Any, b_mean: Any, b_var: Any, b_count: Any) -> tuple[Any, Any, Any]:
+    """Chan et al.'s parallel update of (mean, var, count) with a batch's (mean, var, count), in any
+    array library (NumPy on the host, float64; JAX on the device, float32: :mod:`proxrl.ondevice`):
+
+    delta = b_mean - mean, n = count + b_count, mean' = mean + delta b_count / n,
+    var' = (var count + b_var b_count + delta^2 count b_count / n) / n.
+    """
+    delta = b_mean - mean
+    tot = count + b_count
+    new_mean = mean + delta * b_count / tot
+    m2 = var * count + b_var * b_count + delta**2 * count * b_count / tot
+    return new_mean, m2 / tot, tot
+
+
+def scale_obs(xp: Any, obs: Any, mean: Any, var: Any, epsilon: float, clip: float) -> Any:
+    """clip((obs - mean) / sqrt(var + eps), -clip, clip) with the array module ``xp`` (numpy or jax.numpy)."""
+    return xp.clip((obs - mean) / xp.sqrt(var + epsilon), -clip, clip)
+
+
+def scale_reward(xp: Any, reward: Any, return_var: Any, epsilon: float, clip: float) -> Any:
+    """clip(r / sqrt(Var[R] + eps), -clip, clip) with the array module ``xp``."""
+    return xp.clip(reward / xp.sqrt(return_var + epsilon), -clip, clip)
+
+
 @dataclass
 class RunningMeanStd:
     """Running mean and variance (Chan et al. parallel update), float64."""
@@ -205,13 +229,7 @@ class RunningMeanStd:
 
     def update(self, x: np.ndarray) -> None:
         """Merge the batch ``x`` (first axis = samples)."""
-        b_mean, b_var, b_count = _mean_var(x)
-        delta = b_mean - self.mean
-        tot = self.count + b_count
-        self.mean = self.mean + delta * b_count / tot
-        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / tot
-        self.var = m2 / tot
-        self.count = tot
+        self.mean, self.var, self.count = merge_moments(self.mean, self.var, self.count, *_mean_var(x))
 
 
 @dataclass
@@ -247,8 +265,8 @@ class Normalizer:
         """Normalise with the current statistics, no update."""
         if not self.normalize_obs:
             return obs.astype(np.float32)
-        z = (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon)
-        return np.clip(z, -self.clip_obs, self.clip_obs).astype(np.float32)
+        z = scale_obs(np, obs, self.obs_rms.mean, self.obs_rms.var, self.epsilon, self.clip_obs)
+        return z.astype(np.float32)
 
     def reward(self, reward: np.ndarray, done: np.ndarray) -> np.ndarray:
         """R <- gamma R + r; r / sqrt(Var[R] + eps), clipped; R <- 0 where the episode ended."""
@@ -256,7 +274,7 @@ class Normalizer:
             return reward.astype(np.float32)
         self.returns = self.returns * self.gamma + reward
         self.ret_rms.update(self.returns)
-        scaled = np.clip(reward / np.sqrt(self.ret_rms.var + self.epsilon), -self.clip_reward, self.clip_reward)
+        scaled = scale_reward(np, reward, self.ret_rms.var, self.epsilon, self.clip_reward)
         self.returns[done] = 0.0
         return scaled.astype(np.float32)
 

@@ -26,10 +26,9 @@ device and raised after the call that saw them (the host loop raises at the step
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import jax
@@ -37,16 +36,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from proxrl.config import ConfigError, TrainConfig, validate
-from proxrl.envs import EnvError, Normalizer
+from proxrl.envs import EnvError, Normalizer, merge_moments, scale_obs, scale_reward
 from proxrl.learner import build_learner
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner, Rollout, make_update
-from proxrl.rollout import ModelError
+from proxrl.result import DeviceTiming, Result
+from proxrl.rows import ModelError, check_update, iteration_row
 
 __all__ = [
     "JaxNormalizer",
     "NormState",
-    "OnDeviceResult",
     "RolloutState",
     "make_rollout",
     "make_trainer",
@@ -67,14 +66,9 @@ class NormState(NamedTuple):
 
 
 def _rms_update(mean: jax.Array, var: jax.Array, count: jax.Array, x: jax.Array) -> tuple[jax.Array, ...]:
-    """Merge the batch ``x`` (first axis = samples) into (mean, var, count): Chan et al.'s parallel update,
-    the formula of :meth:`proxrl.envs.RunningMeanStd.update`."""
-    b_mean, b_var, b_count = x.mean(axis=0), x.var(axis=0), x.shape[0]
-    delta = b_mean - mean
-    tot = count + b_count
-    new_mean = mean + delta * b_count / tot
-    m2 = var * count + b_var * b_count + delta**2 * count * b_count / tot
-    return new_mean, m2 / tot, tot
+    """Merge the batch ``x`` (first axis = samples) into (mean, var, count) with the host's rule
+    (:func:`proxrl.envs.merge_moments`)."""
+    return merge_moments(mean, var, count, x.mean(axis=0), x.var(axis=0), x.shape[0])
 
 
 @dataclass(frozen=True)
@@ -127,8 +121,7 @@ class JaxNormalizer:
         obs = jnp.asarray(obs, jnp.float32)
         if not self.normalize_obs:
             return obs
-        z = (obs - s.obs_mean) / jnp.sqrt(s.obs_var + self.epsilon)
-        return jnp.clip(z, -self.clip_obs, self.clip_obs)
+        return scale_obs(jnp, obs, s.obs_mean, s.obs_var, self.epsilon, self.clip_obs)
 
     def obs(self, s: NormState, obs: jax.Array) -> tuple[NormState, jax.Array]:
         """Update the statistics with the batch ``obs`` (N, obs_dim), then normalise it."""
@@ -146,7 +139,7 @@ class JaxNormalizer:
             return s, reward
         returns = s.returns * self.gamma + reward
         mean, var, count = _rms_update(s.ret_mean, s.ret_var, s.ret_count, returns)
-        scaled = jnp.clip(reward / jnp.sqrt(var + self.epsilon), -self.clip_reward, self.clip_reward)
+        scaled = scale_reward(jnp, reward, var, self.epsilon, self.clip_reward)
         s = s._replace(ret_mean=mean, ret_var=var, ret_count=count, returns=jnp.where(done, 0.0, returns))
         return s, scaled
 
@@ -349,44 +342,12 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
     )
 
 
-@dataclass
-class OnDeviceResult:
-    """What :func:`train_on_device` returns."""
-
-    config: TrainConfig
-    model: ActorCritic
-    learner: Learner
-    normalizer: Normalizer  # the final statistics as a host Normalizer
-    metrics: list[dict[str, float]] = field(default_factory=list)
-    compile_s: float = 0.0  # XLA compile of init + run (not in any row's time)
-    init_s: float = 0.0  # the first reset of all envs (after its compile)
-    call_s: list[float] = field(default_factory=list)  # wall time of each run call, to completion
-    iterations_per_call: int = 1
-    device: str = ""
-
-    @property
-    def params(self) -> Any:
-        return self.learner.params
-
-    @property
-    def steady_sps(self) -> float:
-        """Env steps per second of the calls after the first (NaN with a single call)."""
-        calls = self.call_s[1:]
-        if not calls:
-            return math.nan
-        steps_per_call = self.config.batch_size * self.iterations_per_call
-        n_full = len(calls) - (1 if self.config.num_iterations % self.iterations_per_call else 0)
-        if n_full <= 0:
-            return math.nan
-        return steps_per_call * n_full / sum(calls[:n_full])
-
-
 def train_on_device(
     cfg: TrainConfig,
     env: Any = None,
     iterations_per_call: int = 1,
     callback: Callable[[int, dict[str, float]], None] | None = None,
-) -> OnDeviceResult:
+) -> Result:
     """Train ``cfg`` with the rollout and the update on the device, ``iterations_per_call`` per call.
 
     ``cfg.num_envs`` JAX envs (``env``, default ``proxrl.jax_envs.make(cfg.env)``) step in
@@ -426,27 +387,13 @@ def train_on_device(
                 raise EnvError(f"the environment returned a non-finite observation or reward in iteration {it + 1}")
             if m["policy/nonfinite_actions"] > 0:
                 raise ModelError(f"the policy produced a non-finite action in iteration {it + 1}")
-            if cfg.nonfinite == "stop" and (m["losses/nonfinite"] > 0 or not math.isfinite(m["losses/total"])):
-                raise ModelError(
-                    f"the model produced a non-finite loss or gradient at iteration {it + 1} (loss {m['losses/total']})"
-                )
-            global_step = min(start + K, n_iter) * cfg.batch_size
-            row = {"iteration": it + 1, "global_step": (it + 1) * cfg.batch_size, **m}
-            row["charts/sps"] = global_step / elapsed
-            row["charts/time"] = elapsed
-            rows.append(row)
+            check_update(m, it + 1, cfg.nonfinite)
+            episodes = (m.pop("charts/episodic_return"), m.pop("charts/episodic_length"), m.pop("charts/episodes"))
+            row = iteration_row(it + 1, m, *episodes, min(start + K, n_iter) * cfg.batch_size, elapsed)
+            rows.append({"global_step": (it + 1) * cfg.batch_size} | row)
             if callback is not None:
                 callback(it, row)
     device = str(jax.tree.leaves(carry.learner.params)[0].devices().pop())
-    return OnDeviceResult(
-        dataclasses.replace(cfg),
-        tr.model,
-        carry.learner,
-        tr.normalizer.to_host(carry.rollout.norm),
-        rows,
-        compile_s,
-        init_s,
-        call_s,
-        K,
-        device,
-    )
+    timing = DeviceTiming(compile_s, init_s, call_s, K, device)
+    normalizer = tr.normalizer.to_host(carry.rollout.norm)
+    return Result(dataclasses.replace(cfg), tr.model, carry.learner, normalizer, rows, timing=timing)

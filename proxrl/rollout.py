@@ -14,12 +14,9 @@ import numpy as np
 from proxrl.envs import EnvError, Normalizer
 from proxrl.envstate import get_env_states, set_env_states
 from proxrl.onpolicy import Rollout, act
+from proxrl.rows import ModelError
 
 __all__ = ["Collector", "ModelError"]
-
-
-class ModelError(FloatingPointError):
-    """The model produced a non-finite action, loss or gradient."""
 
 
 class Collector:

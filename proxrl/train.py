@@ -16,7 +16,6 @@ import types
 import warnings
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +41,9 @@ from proxrl.logger import RunLogger
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
 from proxrl.progress import Progress
-from proxrl.rollout import Collector, ModelError
+from proxrl.result import Result
+from proxrl.rollout import Collector
+from proxrl.rows import ModelError, check_update, iteration_row
 from proxrl.rundir import (
     GROUP_FILE,
     check_spaces_match,
@@ -65,26 +66,6 @@ __all__ = [
     "load_run",
     "seed_configs",
 ]
-
-
-@dataclass
-class Result:
-    """What :func:`train` returns."""
-
-    config: TrainConfig
-    model: ActorCritic
-    learner: Learner
-    normalizer: Normalizer
-    metrics: list[dict[str, float]] = field(default_factory=list)
-    run_dir: Path | None = None
-    interrupted: bool = False
-    members: list[Result] = field(default_factory=list)
-    """One result per seed when ``num_seeds > 1`` (then ``learner`` is stacked per seed and
-    ``metrics`` empty)."""
-
-    @property
-    def params(self) -> Any:
-        return self.learner.params
 
 
 def _versions() -> dict[str, str]:
@@ -278,22 +259,13 @@ def _train(
             rows = []
             for s in range(S):
                 m = {k: float(v if S == 1 else v[s]) for k, v in metrics.items()}
-                if cfg.nonfinite == "stop" and (m["losses/nonfinite"] > 0 or not math.isfinite(m["losses/total"])):
-                    which = f" (seed {members[s].seed})" if S > 1 else ""
-                    raise ModelError(
-                        f"the model produced a non-finite loss or gradient at iteration {it + 1}{which} "
-                        f"(loss {m['losses/total']}); the last checkpoint on disk is the last good state"
-                    )
+                where = f" (seed {members[s].seed})" if S > 1 else ""
+                check_update(m, it + 1, cfg.nonfinite, where, "; the last checkpoint on disk is the last good state")
                 rets, lens = ep_returns[s], ep_lengths[s]
-                row = {
-                    "iteration": it + 1,
-                    "charts/episodic_return": float(np.mean(rets)) if rets else math.nan,
-                    "charts/episodic_length": float(np.mean(lens)) if lens else math.nan,
-                    "charts/episodes": len(rets),
-                    **m,
-                    "charts/sps": global_step / elapsed,
-                    "charts/time": elapsed,
-                }
+                ret = float(np.mean(rets)) if rets else math.nan
+                row = iteration_row(
+                    it + 1, m, ret, float(np.mean(lens)) if lens else math.nan, len(rets), global_step, elapsed
+                )
                 histories[s].append({"global_step": global_step} | row)
                 if loggers:
                     loggers[s].log(global_step, row)

@@ -156,7 +156,7 @@ def _check_rows(result, cfg):
         for k in ("losses/total", "losses/policy_loss", "losses/value_loss", "losses/entropy", "charts/sps"):
             assert math.isfinite(row[k]), (k, row)
         assert row["charts/sps"] > 0 and row["env/nonfinite"] == 0 and row["losses/nonfinite"] == 0
-    assert all(math.isfinite(c) and c > 0 for c in result.call_s) and result.compile_s > 0
+    assert all(math.isfinite(c) and c > 0 for c in result.timing.call_s) and result.timing.compile_s > 0
 
 
 def test_train_on_device_point_mass_partial_last_call():
@@ -165,7 +165,7 @@ def test_train_on_device_point_mass_partial_last_call():
     env = JaxPointMass()
     r = train_on_device(cfg, env=env, iterations_per_call=2)
     _check_rows(r, cfg)
-    assert len(r.call_s) == 2 and all(math.isfinite(m["charts/episodic_return"]) for m in r.metrics)
+    assert len(r.timing.call_s) == 2 and all(math.isfinite(m["charts/episodic_return"]) for m in r.metrics)
     _, _, init = build_learner(cfg, env.obs_dim, env.act_dim)
     assert _changed(init.params, r.params)
     assert int(r.learner.iteration) == 3
