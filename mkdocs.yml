@@ -21,6 +21,7 @@ nav:
   - EnvPool: envpool.md
   - GPU: gpu.md
   - API reference: api.md
+  - How the first hour is checked: first-hour-checks.md
 markdown_extensions:
   - admonition
   - tables
