@@ -9,6 +9,7 @@ import re
 import shlex
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -71,7 +72,7 @@ class EvalArgs:
 
 @dataclass
 class ResumeArgs:
-    """Continue a run from its latest checkpoint (bit-identical for MuJoCo and classic-control envs)."""
+    """Continue a run from its newest intact checkpoint (bit-identical for MuJoCo and classic-control envs)."""
 
     run_dir: Annotated[str, tyro.conf.Positional]
     """Run directory written by proxrl train."""
@@ -80,6 +81,9 @@ class ResumeArgs:
     of training are recomputed for the new length: the annealed learning rate continues as in a run of
     TOTAL_STEPS from the start, i.e. it jumps from near 0 back up to lr * (1 - steps_done / TOTAL_STEPS) and
     anneals to 0 again; a linear k schedule likewise. Without it the run continues to its own total_steps."""
+    checkpoint: str | None = None
+    """Resume from this checkpoint file of the run instead of the newest intact one (newer checkpoints are
+    renamed aside, never deleted)."""
     imports: Imports = ()
     """Modules to import first (besides those the run saved)."""
 
@@ -243,7 +247,7 @@ def default_run_dir(cfg: TrainConfig, root: str = "runs") -> str:
 
 def _describe_steps(cfg: TrainConfig) -> str:
     steps = cfg.num_iterations * cfg.batch_size
-    text = f"{cfg.num_iterations} iterations x {cfg.num_envs} envs x {cfg.ppo.num_steps} steps = {steps:,} steps"
+    text = f"{cfg.num_iterations} iterations x {cfg.num_envs} envs x {cfg.onpolicy.num_steps} steps = {steps:,} steps"
     if steps != cfg.total_steps:
         text += f" (total_steps {cfg.total_steps:,} rounded down to whole batches of {cfg.batch_size:,})"
     return text + (f", seeds {cfg.seed}..{cfg.seed + cfg.num_seeds - 1}" if cfg.num_seeds > 1 else "")
@@ -396,11 +400,33 @@ def _eval(args: EvalArgs) -> int:
     return 0
 
 
+MOVED_FLAGS = {"--proximity.update": "--update", "--proximity.exact.": "--exact."}
+"""Flags of proxrl 0.1 that moved: the update and the exact update's settings belong to the run."""
+
+
+def moved_flag(argv: list[str]) -> str | None:
+    """A one-line error for the first flag of ``argv`` that moved (see :data:`MOVED_FLAGS`), else None."""
+    for arg in argv:
+        for old, new in MOVED_FLAGS.items():
+            if arg.startswith(old):
+                flag = arg.split("=", 1)[0]
+                return f"{flag} has moved to {new + flag[len(old) :] if old.endswith('.') else new}"
+    return None
+
+
+def _one_line_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    print(f"proxrl: warning: {message}", file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the proxrl command; returns the exit status (2 for a usage or config error)."""
     from proxrl._jax_setup import configure_jax
 
     configure_jax()  # the command line is an entry point: it may set JAX's global options
+    moved = moved_flag(sys.argv[1:] if argv is None else argv)
+    if moved is not None:
+        print(f"proxrl: error: {moved}", file=sys.stderr)
+        return 2
     cmd = tyro.extras.subcommand_cli_from_dict(
         {
             "train": TrainArgs,
@@ -415,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="proxrl",
         description="proxrl: proximity-constrained reinforcement learning",
     )
+    shown, warnings.showwarning = warnings.showwarning, _one_line_warning
     try:
         if isinstance(cmd, TrainArgs):
             return _train(cmd)
@@ -433,6 +460,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, CheckpointError, RenderUnavailable, EnvError, ModelError, FileNotFoundError) as e:
         print(f"proxrl: error: {e}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 
 from proxrl._jax_setup import configure_jax
-from proxrl.config import TrainConfig
+from proxrl.config import ConfigError, TrainConfig
 from proxrl.envs import Normalizer
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
@@ -79,10 +79,8 @@ def evaluate(
     ``num_envs`` > 1 the episodes run in a vector of envs, each env a fixed share of them (so that short
     episodes are not over-counted); env i is seeded ``seed + i``. With one env episode j is seeded
     ``seed + j``. ``video`` records the first ``video_episodes`` episodes to RUN_DIR/videos (one env only)."""
-    from proxrl.config import ConfigError
-
     for name, value in (("episodes", episodes), ("num_envs", num_envs), ("video_episodes", video_episodes)):
-        if not isinstance(value, int) or value < 1:
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ConfigError(name, value, "must be a positive integer")
     if video and num_envs > 1:
         raise ConfigError("num_envs", num_envs, "must be 1 with --video (videos are recorded from one env)")

@@ -31,11 +31,13 @@ from proxrl import __version__
 from proxrl._jax_setup import configure_jax
 from proxrl.checkpoint import (
     CheckpointError,
+    CheckpointSchedule,
     atomic_write_bytes,
     latest_checkpoint,
     load_checkpoint,
     restore_learner,
     save_checkpoint,
+    scan_checkpoints,
 )
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
 from proxrl.envs import Normalizer, make_vec_env
@@ -45,6 +47,7 @@ from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
 from proxrl.progress import Progress
 from proxrl.rollout import Collector, ModelError
+from proxrl.rundir import choose_checkpoints, new_run_id, read_run_config, run_id_of
 
 __all__ = [
     "train",
@@ -88,14 +91,16 @@ def train(
     cfg: TrainConfig,
     callback: Callable[[int, dict[str, float]], None] | None = None,
     resume: bool = False,
+    checkpoint: Path | str | None = None,
 ) -> Result:
     """Train ``cfg.algo`` on ``cfg.env``; returns the final learner state and per-iteration metrics.
 
     With ``cfg.run_dir`` set, writes ``config.json``, ``metrics.csv``, TensorBoard events under
     ``tb/`` and checkpoints under ``checkpoints/``; ``resume=True`` continues the run in
-    ``cfg.run_dir`` exactly from its latest checkpoint. ``callback(iteration, metrics)`` runs after
+    ``cfg.run_dir`` exactly from its newest intact checkpoint (or ``checkpoint``, see
+    :func:`proxrl.rundir.choose_checkpoints`). ``callback(iteration, metrics)`` runs after
     every iteration (once per seed, with ``metrics["seed"]``, when ``cfg.num_seeds > 1``).
-    SIGINT/SIGTERM stop the run after the current iteration with a final checkpoint
+    SIGINT/SIGTERM, at any moment, stop the run after the current iteration with a checkpoint of it
     (``Result.interrupted``).
 
     ``cfg.num_seeds > 1`` trains that many seeds in this process; each seed is a run of its own in
@@ -113,29 +118,35 @@ def train(
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
     configure_jax()
-    envs = make_vec_env(
-        cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes, env_kwargs=cfg.env_kwargs
-    )
-    try:
-        with _StopOnSignal() as stop:
-            return _train(cfg, envs, callback, resume, stop)
-    finally:
-        envs.close()
+    with _StopOnSignal() as stop:  # from before the envs start, so that no signal goes unanswered
+        envs = make_vec_env(
+            cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes, env_kwargs=cfg.env_kwargs
+        )
+        try:
+            return _train(cfg, envs, callback, resume, stop, checkpoint)
+        finally:
+            envs.close()
 
 
-def resume(run_dir: Path | str, callback: Callable[[int, dict[str, float]], None] | None = None) -> Result:
-    """Continue the run (or group of seeds) in ``run_dir`` from its latest checkpoint, bit-identically
-    where envs allow."""
+def resume(
+    run_dir: Path | str,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+    checkpoint: Path | str | None = None,
+) -> Result:
+    """Continue the run (or group of seeds) in ``run_dir`` from its newest intact checkpoint (or from
+    ``checkpoint``), bit-identically where envs allow. Damaged newer files are renamed aside and named
+    in a :class:`proxrl.rundir.CheckpointFallback` warning; another run's checkpoint is refused."""
+    if not str(run_dir):
+        raise ConfigError("run_dir", str(run_dir), "must name the run directory to resume")
     group = Path(run_dir) / GROUP_FILE
     if group.exists():
+        if checkpoint is not None:
+            raise ConfigError("checkpoint", str(checkpoint), "applies to one run; a group of seeds resumes together")
         cfg = from_dict(json.loads(group.read_text())["config"])
     else:
-        path = latest_checkpoint(Path(run_dir) / "checkpoints")
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {Path(run_dir) / 'checkpoints'}")
-        cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+        cfg = from_dict(read_run_config(Path(run_dir), Path(checkpoint) if checkpoint is not None else None))
     cfg = dataclasses.replace(cfg, run_dir=str(run_dir))
-    return train(cfg, callback, resume=True)
+    return train(cfg, callback, resume=True, checkpoint=checkpoint)
 
 
 GROUP_FILE = "group.json"
@@ -161,25 +172,15 @@ def _holds_run(run_dir: Path) -> bool:
     return latest_checkpoint(run_dir / "checkpoints") is not None or (metrics.exists() and metrics.stat().st_size > 0)
 
 
-def _checkpoint_iterations(directory: Path) -> set[int]:
-    if not directory.is_dir():
-        return set()
-    return {int(p.name[5:13]) for p in directory.glob("ckpt_*.msgpack") if p.name[5:13].isdigit()}
-
-
-def _resume_checkpoints(members: list[TrainConfig]) -> list[Path]:
-    """Each seed's checkpoint of the latest iteration that every seed of the group has on disk."""
-    dirs = [Path(m.run_dir) / "checkpoints" for m in members]
-    if len(dirs) == 1:
-        path = latest_checkpoint(dirs[0])
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {dirs[0]}")
-        return [path]
-    common = set.intersection(*(_checkpoint_iterations(d) for d in dirs))
-    if not common:
-        raise CheckpointError(f"the seeds in {Path(members[0].run_dir).parent} have no checkpoint iteration in common")
-    it = max(common)
-    return [d / f"ckpt_{it:08d}.msgpack" for d in dirs]
+def _resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None = None) -> list[Path]:
+    """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
+    latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
+    cfg = members[0]
+    n = cfg.checkpoint_every
+    every = f"every {n} iteration{'s' if n > 1 else ''}" if n else "at the end"
+    if cfg.checkpoint_seconds:
+        every += f" and every {cfg.checkpoint_seconds:g} s"
+    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
 
 
 class _StopOnSignal:
@@ -213,7 +214,14 @@ def _unstack(tree: Any, s: int, num_seeds: int) -> Any:
     return tree if num_seeds == 1 else jax.tree.map(lambda x: x[s], tree)
 
 
-def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool, stop: _StopOnSignal) -> Result:
+def _train(
+    cfg: TrainConfig,
+    envs: Any,
+    callback: Callable | None,
+    resume: bool,
+    stop: _StopOnSignal,
+    explicit: Path | str | None = None,
+) -> Result:
     S = cfg.num_seeds
     members = seed_configs(cfg)
     obs_space, act_space = envs.single_observation_space, envs.single_action_space
@@ -221,14 +229,18 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
     built = [build_learner(m, model.obs_dim, model.act_dim, model) for m in members]
     ctx = built[0][1]
     learner = _stack([b[2] for b in built])
-    update = make_update(ctx, cfg.ppo.gamma, cfg.ppo.gae_lambda, S)
+    update = make_update(ctx, cfg.onpolicy.gamma, cfg.onpolicy.gae_lambda, S)
     normalizers = [_normalizer(m, model.obs_dim) for m in members]
     policy = None if S == 1 else (lambda params, obs, noise: act_seeds(model, S, params, obs, noise))
-    collector = Collector(envs, model, normalizers, cfg.ppo.num_steps, policy)
+    collector = Collector(envs, model, normalizers, cfg.onpolicy.num_steps, policy)
     run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
     versions = _versions()
     spaces = {"obs_space": str(obs_space), "act_space": str(act_space)}
-    metas = [{"config": to_dict(m), "versions": versions} | spaces for m in members]
+    run_ids = [run_id_of(d) if resume else new_run_id() for d in run_dirs] if run_dirs[0] else [None] * S
+    metas = [
+        {"config": to_dict(m), "versions": versions} | spaces | {"run_id": i}
+        for m, i in zip(members, run_ids, strict=True)
+    ]
     rollout_keys = [jax.random.fold_in(jax.random.PRNGKey(m.seed), 1) for m in members]
     recent: deque[float] = deque(maxlen=20)
     histories: list[list[dict[str, float]]] = [[] for _ in members]
@@ -236,7 +248,7 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
 
     raw = collector.reset([m.seed for m in members])
     if resume:
-        paths = _resume_checkpoints(members)
+        paths = _resume_checkpoints(members, explicit)
         cks = [load_checkpoint(p) for p in paths]
         loops, env_states, learners = [], [], []
         for s, (path, ck) in enumerate(zip(paths, cks, strict=True)):
@@ -284,10 +296,11 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
             )
 
     start = time.perf_counter() - elapsed_before
+    schedule = CheckpointSchedule(cfg.checkpoint_every, cfg.checkpoint_seconds, start_iteration)
     # the bar's total is the steps the iterations make (total_steps rounded down to whole batches)
     progress = _Progress(cfg.num_iterations * cfg.batch_size, cfg.progress, collector.global_step, seeds=S)
     interrupted = False
-    T, E = cfg.ppo.num_steps, cfg.num_envs
+    T, E = cfg.onpolicy.num_steps, cfg.num_envs
     try:
         for it in range(start_iteration, cfg.num_iterations):
             noise = np.concatenate(
@@ -323,12 +336,17 @@ def _train(cfg: TrainConfig, envs: Any, callback: Callable | None, resume: bool,
                     loggers[s].log(global_step, row)
                 rows.append(row if S == 1 else row | {"seed": members[s].seed})
             recent.extend(r for rets in ep_returns for r in rets)
-            if loggers and (last or stop.requested or (cfg.checkpoint_every and (it + 1) % cfg.checkpoint_every == 0)):
+            if loggers and schedule.due(it + 1, last, stop.requested):
                 checkpoint(it + 1)
+                schedule.done(it + 1)
             progress.update(global_step, float(np.mean(recent)) if recent else math.nan)
             for row in rows if callback is not None else ():
                 callback(it, row)
             if stop.requested and not last:
+                # a signal that came after the decision above (progress update, callback) still checkpoints
+                if loggers and schedule.due(it + 1, last, stop.requested):
+                    checkpoint(it + 1)
+                    schedule.done(it + 1)
                 interrupted = True
                 break
     finally:
@@ -364,6 +382,13 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
     # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
     complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
     kept = [r for r in complete if int(r["iteration"]) <= iteration]
+    if len(kept) < len(rows):
+        torn = len(rows) - len(complete)
+        warnings.warn(
+            f"{path}: dropped {len(rows) - len(kept)} row(s) written after the checkpoint of iteration {iteration}"
+            + (f" ({torn} torn by a kill mid-write)" if torn else ""),
+            stacklevel=3,
+        )
     if header is not None:
         buf = io.StringIO()
         w = csv.writer(buf)
@@ -380,12 +405,18 @@ class _Progress(Progress):
 
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
-    """Load the latest checkpoint of a run: (config, model, learner, normalizer, meta)."""
+    """Load the newest intact checkpoint of a run: (config, model, learner, normalizer, meta)."""
     run_dir = Path(run_dir)
-    path = latest_checkpoint(run_dir / "checkpoints")
-    if path is None:
-        raise CheckpointError(f"no checkpoint found in {run_dir / 'checkpoints'}")
-    ck = load_checkpoint(path)
+    intact, skipped = scan_checkpoints(run_dir / "checkpoints")
+    if not intact:
+        why = "; ".join(f"{s.path.name}: {s.reason}" for s in skipped) or "none was written"
+        raise CheckpointError(f"no intact checkpoint in {run_dir / 'checkpoints'} ({why})", "none")
+    path, ck = intact[0]
+    if skipped:
+        warnings.warn(
+            f"using {path}, the newest intact checkpoint; skipped " + "; ".join(s.reason for s in skipped),
+            stacklevel=2,
+        )
     cfg = from_dict(ck["meta"]["config"])
     validate(cfg)
     envs = make_vec_env(cfg.env, 1, cfg.env_backend, env_kwargs=cfg.env_kwargs)
@@ -403,7 +434,13 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
 
 def _normalizer(cfg: TrainConfig, obs_dim: int) -> Normalizer:
     return Normalizer(
-        obs_dim, cfg.num_envs, cfg.ppo.gamma, cfg.clip_obs, cfg.clip_reward, cfg.normalize_obs, cfg.normalize_reward
+        obs_dim,
+        cfg.num_envs,
+        cfg.onpolicy.gamma,
+        cfg.clip_obs,
+        cfg.clip_reward,
+        cfg.normalize_obs,
+        cfg.normalize_reward,
     )
 
 
