@@ -81,11 +81,11 @@ class ResumeArgs:
     of training are recomputed for the new length: the annealed learning rate continues as in a run of
     TOTAL_STEPS from the start, i.e. it jumps from near 0 back up to lr * (1 - steps_done / TOTAL_STEPS) and
     anneals to 0 again; a linear k schedule likewise. Without it the run continues to its own total_steps."""
+    imports: Imports = ()
+    """Modules to import first (besides those the run saved)."""
     checkpoint: str | None = None
     """Resume from this checkpoint file of the run instead of the newest intact one (newer checkpoints are
     renamed aside, never deleted)."""
-    imports: Imports = ()
-    """Modules to import first (besides those the run saved)."""
 
 
 @dataclass
@@ -267,29 +267,29 @@ def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
     return dataclasses.replace(cfg, checkpoint_every=ck)
 
 
-def _resume_point(run_dir: str) -> tuple[TrainConfig, int, int]:
+def _resume_point(run_dir: str, checkpoint: str | None = None) -> tuple[TrainConfig, int, int]:
     """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from."""
     import json
 
     from proxrl.checkpoint import load_checkpoint
     from proxrl.config import from_dict
+    from proxrl.rundir import read_run_config
     from proxrl.train import GROUP_FILE, _resume_checkpoints, seed_configs
 
+    if not str(run_dir):
+        raise ConfigError("run_dir", run_dir, "must name the run directory to resume")
     run = Path(run_dir)
     if not run.is_dir():
         raise ConfigError("run_dir", run_dir, "does not exist; give the folder of a run written by proxrl train")
     group = run / GROUP_FILE
     if group.exists():
+        if checkpoint is not None:
+            raise ConfigError("checkpoint", checkpoint, "applies to one run; a group of seeds resumes together")
         cfg = from_dict(json.loads(group.read_text())["config"])
     else:
-        from proxrl.checkpoint import latest_checkpoint
-
-        path = latest_checkpoint(run / "checkpoints")
-        if path is None:
-            raise CheckpointError(f"no checkpoint found in {run / 'checkpoints'}")
-        cfg = from_dict(load_checkpoint(path)["meta"]["config"])
+        cfg = from_dict(read_run_config(run, Path(checkpoint) if checkpoint is not None else None))
     cfg = dataclasses.replace(cfg, run_dir=run_dir)
-    meta = load_checkpoint(_resume_checkpoints(seed_configs(cfg))[0])["meta"]
+    meta = load_checkpoint(_resume_checkpoints(seed_configs(cfg), checkpoint)[0])["meta"]
     return cfg, int(meta["iteration"]), int(meta["global_step"])
 
 
@@ -299,7 +299,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
     callback = None
     if resume_args is not None:
         resume_dir = resume_args.run_dir
-        cfg, iteration, step = _resume_point(resume_dir)
+        cfg, iteration, step = _resume_point(resume_dir, resume_args.checkpoint)
         if resume_args.total_steps is not None:
             new = dataclasses.replace(cfg, total_steps=resume_args.total_steps)
             if resume_args.total_steps < cfg.batch_size or new.num_iterations < iteration:
@@ -308,7 +308,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
                 )
             cfg = new
         print(f"{resume_dir}: resumed from checkpoint {iteration} at step {step:,} ({_describe_steps(cfg)})")
-        result = train(cfg, resume=True)
+        result = train(cfg, resume=True, checkpoint=resume_args.checkpoint)
     else:
         assert args is not None
         cfg = args.config

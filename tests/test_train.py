@@ -7,7 +7,7 @@ import jax
 import numpy as np
 import pytest
 
-from proxrl import ConstraintConfig, PPOConfig, train
+from proxrl import A2CConfig, ConstraintConfig, PPOConfig, train
 from proxrl.checkpoint import CheckpointError, latest_checkpoint, load_checkpoint
 from proxrl.cli import main
 from proxrl.train import load_run
@@ -152,7 +152,8 @@ def test_a2c_learns_inverted_pendulum(small, algo):
         algo=algo,
         total_steps=40_960,
         num_envs=8,
-        ppo=PPOConfig(num_steps=16, learning_rate=7e-4, optimizer="rmsprop", norm_adv=False, anneal_lr=False),
+        ppo=PPOConfig(),
+        a2c=A2CConfig(num_steps=16, learning_rate=7e-4, optimizer="rmsprop", norm_adv=False, anneal_lr=False),
     )
     result = train(cfg)
     assert result.metrics[0]["charts/episodic_return"] < 30
