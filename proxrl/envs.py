@@ -188,6 +188,19 @@ def _mean_var(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     return mean, np.add.reduce(np.multiply(d, d, out=d), axis=0) / n, n
 
 
+def normalizer_settings(cfg: Any) -> dict[str, Any]:
+    """The normaliser's settings in a :class:`~proxrl.config.TrainConfig` (for :class:`Normalizer` and
+    :class:`proxrl.ondevice.JaxNormalizer`)."""
+    return {
+        "num_envs": cfg.num_envs,
+        "gamma": cfg.onpolicy.gamma,
+        "clip_obs": cfg.clip_obs,
+        "clip_reward": cfg.clip_reward,
+        "normalize_obs": cfg.normalize_obs,
+        "normalize_reward": cfg.normalize_reward,
+    }
+
+
 def merge_moments(mean: Any, var: Any, count: Any, b_mean: Any, b_var: Any, b_count: Any) -> tuple[Any, Any, Any]:
     """Chan et al.'s parallel update of (mean, var, count) with a batch's (mean, var, count), in any
     array library (NumPy on the host, float64; JAX on the device, float32: :mod:`proxrl.ondevice`):

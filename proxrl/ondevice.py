@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from proxrl.config import ConfigError, TrainConfig, validate
-from proxrl.envs import EnvError, Normalizer, merge_moments, scale_obs, scale_reward
+from proxrl.envs import EnvError, Normalizer, merge_moments, normalizer_settings, scale_obs, scale_reward
 from proxrl.learner import build_learner
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner, Rollout, make_update
@@ -93,15 +93,7 @@ class JaxNormalizer:
 
     @classmethod
     def from_config(cls, cfg: TrainConfig, obs_dim: int) -> JaxNormalizer:
-        return cls(
-            obs_dim,
-            cfg.num_envs,
-            cfg.onpolicy.gamma,
-            cfg.clip_obs,
-            cfg.clip_reward,
-            cfg.normalize_obs,
-            cfg.normalize_reward,
-        )
+        return cls(obs_dim, **normalizer_settings(cfg))
 
     def init(self) -> NormState:
         """The statistics of a fresh :class:`proxrl.envs.Normalizer` (count 1e-4, mean 0, var 1)."""

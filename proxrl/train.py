@@ -35,7 +35,7 @@ from proxrl.checkpoint import (
     scan_checkpoints,
 )
 from proxrl.config import ConfigError, TrainConfig, from_dict, to_dict, validate
-from proxrl.envs import Normalizer, make_vec_env
+from proxrl.envs import Normalizer, make_vec_env, normalizer_settings
 from proxrl.learner import build_learner
 from proxrl.logger import RunLogger
 from proxrl.nets import ActorCritic, make_model
@@ -332,15 +332,7 @@ def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, No
 
 
 def _normalizer(cfg: TrainConfig, obs_dim: int) -> Normalizer:
-    return Normalizer(
-        obs_dim,
-        cfg.num_envs,
-        cfg.onpolicy.gamma,
-        cfg.clip_obs,
-        cfg.clip_reward,
-        cfg.normalize_obs,
-        cfg.normalize_reward,
-    )
+    return Normalizer(obs_dim, **normalizer_settings(cfg))
 
 
 class _CallableModule(types.ModuleType):
