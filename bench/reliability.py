@@ -4,16 +4,17 @@
     .venv/bin/python bench/reliability.py --kills 2 --signals 2   # a quick look (tests/test_reliability_bench.py)
 
 * **SIGKILL** (``--kills N``): a fresh ``train`` process (Hopper-v5, 2 envs x 128 steps, 40
-  iterations, a checkpoint every 3 iterations) is SIGKILLed at a random moment of its run (uniform
-  over the reference run's duration, counted from when ``config.json`` appears); then ``proxrl
-  resume`` finishes it. Counted: resumed, metrics.csv clean (consecutive complete rows) and every
-  row, the parameters, the optimizer state and the normaliser bit-identical to an uninterrupted
-  run; a kill before the first checkpoint is counted apart (with the message ``resume`` gave).
+  iterations, a checkpoint every 3 iterations) is SIGKILLed at a random moment of its run: once
+  ``metrics.csv`` holds k rows (k uniform in 0..39; k = 0 is during start-up and compilation),
+  plus a uniform fraction of one iteration's time; then ``proxrl resume`` finishes it. Counted:
+  resumed, metrics.csv clean (consecutive complete rows) and every row, the parameters, the
+  optimizer state and the normaliser bit-identical to an uninterrupted run; a kill before the
+  first checkpoint is counted apart (with the message ``resume`` gave).
 * **SIGINT/SIGTERM** (``--signals N``, alternating): a third are sent from the training callback
   (the window after the checkpoint decision of an iteration, at a random iteration), the rest from
-  outside at a random moment. Counted: the process ends interrupted (exit 130, or 0 from the
-  callback script), the newest intact checkpoint is of the last finished iteration (the number of
-  metrics rows), and the resumed run is bit-identical to an uninterrupted one.
+  outside at a random moment (as for SIGKILL). Counted: the process ends interrupted (exit 130)
+  without a traceback, the newest intact checkpoint is of the last finished iteration (the number
+  of metrics rows), and the resumed run is bit-identical to an uninterrupted one.
 * **Damaged run directories**: truncated, bit-flipped, empty, garbage, pickle, foreign (another
   run's checkpoint), stray newer file, missing config.json, torn metrics row, and no intact
   checkpoint at all: ``proxrl resume`` either falls back (exit 0, with the warning) or refuses
@@ -123,6 +124,25 @@ def state_digest(run_dir: Path) -> tuple[bytes, bytes]:
     return fser.msgpack_serialize(ck["learner"]), fser.msgpack_serialize(ck["normalizer"])
 
 
+def _n_rows(run_dir: Path) -> int:
+    try:
+        return max(0, (run_dir / "metrics.csv").read_bytes().count(b"\n") - 1)
+    except OSError:
+        return 0
+
+
+def _random_moment(d: Path, proc: subprocess.Popen, ref: dict[str, Any], rng: random.Random) -> str:
+    """Wait until ``metrics.csv`` holds k random rows, then a random fraction of one iteration."""
+    k = rng.randrange(0, len(ref["rows"]))
+    wait = rng.uniform(0.0, ref["iteration_s"])
+    _wait_for(d / "config.json", proc)
+    t = time.monotonic()
+    while _n_rows(d) < k and proc.poll() is None and time.monotonic() - t < 300:
+        time.sleep(0.005)
+    time.sleep(wait)
+    return f"{k} rows + {wait:.3f} s"
+
+
 def _wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300.0) -> float:
     t = time.monotonic()
     while not path.exists() and proc.poll() is None and time.monotonic() - t < timeout:
@@ -145,7 +165,11 @@ def reference(work: Path, iterations: int) -> dict[str, Any]:
     _, err = proc.communicate()
     if proc.returncode != 0:
         raise RuntimeError(f"the reference run failed:\n{err[-2000:]}")
-    return {"rows": rows(d), "state": state_digest(d), "duration": time.monotonic() - t0}
+    with open(d / "metrics.csv", newline="") as fh:
+        times = [float(r["time"]) for r in csv.DictReader(fh)]
+    steps = sorted(b - a for a, b in zip(times[1:], times[2:], strict=False))
+    duration = time.monotonic() - t0
+    return {"rows": rows(d), "state": state_digest(d), "duration": duration, "iteration_s": steps[len(steps) // 2]}
 
 
 def _resume_and_compare(d: Path, ref: dict[str, Any]) -> tuple[bool, str]:
@@ -162,16 +186,16 @@ def kill_trials(work: Path, n: int, ref: dict[str, Any], iterations: int, rng: r
     for i in range(n):
         d = work / f"kill{i}"
         proc = _train_proc(run_config(d, iterations))
-        t0 = _wait_for(d / "config.json", proc)
-        delay = rng.uniform(0.0, ref["duration"])
-        time.sleep(max(0.0, delay - (time.monotonic() - t0)))
+        when = _random_moment(d, proc, ref, rng)
         proc.send_signal(signal.SIGKILL)
         proc.communicate()
-        trial = {"trial": i, "kill_after_s": round(delay, 2), "exit": proc.returncode}
+        trial = {"trial": i, "killed_at": when, "exit": proc.returncode}
         trial["metrics_clean_after_kill"] = clean_metrics(d)  # a torn last row is allowed: resume drops it
         trial["checkpoint"] = _newest_intact(d)
         trial["rows_on_disk"] = len(rows(d)) if (d / "metrics.csv").exists() else 0
-        if trial["checkpoint"] is None:
+        if proc.returncode == 0:
+            trial |= {"outcome": "finished before the kill", "ok": True}
+        elif trial["checkpoint"] is None:
             msg = _cli("resume", str(d))
             trial |= {"outcome": "killed before the first checkpoint", "message": msg.stderr.strip()[:300]}
         else:
@@ -198,11 +222,8 @@ def signal_trials(work: Path, n: int, ref: dict[str, Any], iterations: int, rng:
             where = f"callback after iteration {at + 1}"
         else:
             proc = _train_proc(run_config(d, iterations))
-            t0 = _wait_for(d / "config.json", proc)
-            delay = rng.uniform(0.0, ref["duration"])
-            time.sleep(max(0.0, delay - (time.monotonic() - t0)))
+            where = _random_moment(d, proc, ref, rng)
             proc.send_signal(sig)
-            where = f"{delay:.2f} s after config.json"
         _, err = proc.communicate()
         n_rows = len(rows(d)) if (d / "metrics.csv").exists() else 0
         ck = _newest_intact(d)
@@ -388,12 +409,13 @@ def summarize(results: dict[str, Any]) -> str:
     lines = []
     if results.get("kills"):
         k = results["kills"]
-        resumed = [t for t in k if t["checkpoint"] is not None]
+        resumed = [t for t in k if t["checkpoint"] is not None and t["exit"] != 0]
         lines.append(
             f"SIGKILL: {len(k)} trials; {len(resumed)} resumed, {sum(t['ok'] for t in resumed)} of them with clean "
-            f"metrics and bit-identical to the uninterrupted run; {len(k) - len(resumed)} killed before the first "
-            f"checkpoint; metrics.csv clean right after the kill in {sum(t['metrics_clean_after_kill'] for t in k)}"
-            f"/{len(k)} (a torn last row is dropped on resume)"
+            f"metrics and bit-identical to the uninterrupted run; "
+            f"{sum(t['checkpoint'] is None for t in k)} killed before the first checkpoint; "
+            f"{sum(t['exit'] == 0 for t in k)} finished before the kill; metrics.csv clean right after the kill "
+            f"in {sum(t['metrics_clean_after_kill'] for t in k)}/{len(k)} (a torn last row is dropped on resume)"
         )
         before = [t["message"] for t in k if t["checkpoint"] is None]
         if before:

@@ -2,7 +2,13 @@
 
 Each unit becomes one Tune trial that runs the same resumable unit as the local backend, so
 results land in the same run directories. ``address=None`` starts a local Ray instance bound to
-loopback (127.0.0.1, no dashboard); otherwise Ray joins the cluster at ``address``.
+loopback (127.0.0.1, no dashboard); otherwise Ray joins the cluster at ``address`` (``HOST:PORT`` of
+its head node, as printed by ``ray start --head``, or ``auto``).
+
+A trial whose node is lost (or whose worker dies) is retried by Tune up to ``max_failures`` times;
+the retry runs the same unit, which resumes from the run's newest intact proxrl checkpoint (the run
+directories must be on a file system every node shares). Each trial reports once, when its unit is
+done, with the node it ran on and whether it was trained from scratch or resumed.
 """
 
 from __future__ import annotations
@@ -19,14 +25,22 @@ __all__ = ["run_units_ray"]
 
 
 def _trial(config: dict[str, Any]) -> dict[str, Any]:
+    import ray
+
     u = config["unit"]
     unit = Unit(u["method"], u["seed"], from_dict(u["config"]))
     _, what, secs = _run_one(unit)
-    return {"status": what, "seconds": secs, "run_dir": unit.config.run_dir}
+    node = ray.get_runtime_context().get_node_id()
+    return {"status": what, "seconds": secs, "run_dir": unit.config.run_dir, "node_id": node}
 
 
-def run_units_ray(units: Sequence[Unit], address: str | None = None, max_concurrent: int | None = None) -> list:
-    """Run ``units`` as Ray Tune trials (one CPU each); returns Tune's result grid."""
+def run_units_ray(
+    units: Sequence[Unit], address: str | None = None, max_concurrent: int | None = None, max_failures: int = 3
+) -> list:
+    """Run ``units`` as Ray Tune trials (one CPU each); returns Tune's result grid.
+
+    A trial that fails (its node lost, its worker killed) is retried up to ``max_failures`` times,
+    resuming its run from the newest intact checkpoint."""
     try:
         import ray
         from ray import tune
@@ -40,7 +54,7 @@ def run_units_ray(units: Sequence[Unit], address: str | None = None, max_concurr
     started = not ray.is_initialized()
     if started:
         if address:
-            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+            ray.init(address=address, log_to_driver=False)
         else:
             ray.init(
                 _node_ip_address="127.0.0.1",
@@ -54,7 +68,12 @@ def run_units_ray(units: Sequence[Unit], address: str | None = None, max_concurr
             tune.with_resources(_trial, {"cpu": 1}),
             param_space={"unit": tune.grid_search(specs)},
             tune_config=tune.TuneConfig(max_concurrent_trials=max_concurrent),
-            run_config=tune.RunConfig(storage_path=str(storage.resolve()), name="trials", verbose=0),
+            run_config=tune.RunConfig(
+                storage_path=str(storage.resolve()),
+                name="trials",
+                verbose=0,
+                failure_config=tune.FailureConfig(max_failures=max_failures),
+            ),
         )
         grid = tuner.fit()
         errors = [r.error for r in grid if r.error]

@@ -5,16 +5,24 @@ directory holds a final checkpoint of the same configuration is skipped; one wit
 checkpoint is resumed from it; any other is started afresh (a directory holding something else is
 renamed ``<name>.replaced-<time>``, never deleted). Killed and restarted, a run set
 therefore does no run twice and loses at most the work since each run's last checkpoint.
+
+Each unit trains in a child process that dies with the process that started it (Linux: the
+parent-death signal), and holds a lock on its run directory while it trains, so a unit restarted
+elsewhere (a Ray trial retried after its node was lost) never trains the same directory at the same
+time as a leftover process: it waits for the lock.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,11 +82,14 @@ def _run_one(unit: Unit) -> tuple[Unit, str, float]:
         unit.run_dir.rename(aside)
     unit.run_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as fh:
-        json.dump({"config": to_dict(unit.config), "resume": status == "partial"}, fh)
+        json.dump({"config": to_dict(unit.config), "resume": status == "partial", "parent": os.getpid()}, fh)
         spec = fh.name
     t = time.time()
     proc = subprocess.run(
-        [sys.executable, "-m", "proxrl.experiments.runset", spec], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "proxrl.experiments.runset", spec],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     Path(spec).unlink(missing_ok=True)
     if proc.returncode == INTERRUPTED:
@@ -86,6 +97,48 @@ def _run_one(unit: Unit) -> tuple[Unit, str, float]:
     if proc.returncode != 0:
         raise RuntimeError(f"run {unit.run_dir} failed ({proc.returncode}):\n{proc.stderr[-3000:]}")
     return unit, "resumed" if status == "partial" else "trained", time.time() - t
+
+
+def _die_with_parent(parent: int | None) -> None:
+    """SIGKILL this process when its parent dies (a lost node, a killed worker); Linux only."""
+    if parent is None or sys.platform != "linux":
+        return
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, 9)  # PR_SET_PDEATHSIG, SIGKILL
+    if os.getppid() != parent:  # the parent died before the line above
+        os._exit(137)
+
+
+LOCK_WAIT = 300.0  # seconds a unit waits for a leftover process of the same run to exit
+
+
+@contextlib.contextmanager
+def run_dir_lock(run_dir: Path, wait: float = LOCK_WAIT) -> Iterator[None]:
+    """Hold an exclusive lock on ``run_dir`` (``run_dir.parent/.<name>.lock``), waiting up to ``wait`` s."""
+    import fcntl
+
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    with open(run_dir.parent / f".{run_dir.name}.lock", "a+") as fh:
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(
+                        f"{run_dir} is still being trained by another process after {wait:.0f} s; "
+                        "stop it before restarting this run"
+                    ) from None
+                time.sleep(0.5)
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
 
 def run_units(units: Sequence[Unit], workers: int, log=print) -> None:
@@ -115,7 +168,10 @@ def _main(spec_path: str) -> None:
     from proxrl.train import train
 
     spec = json.loads(Path(spec_path).read_text())
-    result = train(from_dict(spec["config"]), resume=spec["resume"])
+    _die_with_parent(spec.get("parent"))
+    cfg = from_dict(spec["config"])
+    with run_dir_lock(Path(cfg.run_dir)):
+        result = train(cfg, resume=spec["resume"])
     if result.interrupted:
         sys.exit(INTERRUPTED)
 
