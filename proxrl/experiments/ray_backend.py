@@ -54,7 +54,7 @@ def run_units_ray(
     started = not ray.is_initialized()
     if started:
         if address:
-            ray.init(address=address, log_to_driver=False)
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
         else:
             ray.init(
                 _node_ip_address="127.0.0.1",
