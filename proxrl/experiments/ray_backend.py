@@ -2,8 +2,9 @@
 
 Each unit becomes one Tune trial that runs the same resumable unit as the local backend, so
 results land in the same run directories. ``address=None`` starts a local Ray instance (node
-address 127.0.0.1 asked for, no dashboard; Ray 2.x may advertise the machine's address instead); otherwise Ray joins the cluster at ``address`` (``HOST:PORT`` of
-its head node, as printed by ``ray start --head``, or ``auto``).
+address 127.0.0.1 asked for, no dashboard; Ray 2.x may advertise the machine's address instead);
+otherwise Ray joins the cluster at ``address`` (``HOST:PORT`` of its head node, as printed by
+``ray start --head``, or ``auto``).
 
 A trial whose node is lost (or whose worker dies) is retried by Tune up to ``max_failures`` times;
 the retry runs the same unit, which resumes from the run's newest intact proxrl checkpoint (the run
