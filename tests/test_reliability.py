@@ -248,3 +248,13 @@ def test_cli_refuses_an_empty_resume_dir_and_a_non_positive_episode_count(finish
     assert main(["eval", str(finished), "--episodes", "0"]) == 2
     err = capsys.readouterr().err
     assert "run_dir='' is invalid" in err and "episodes=0 is invalid: must be a positive integer" in err
+
+
+def test_eval_loads_the_newest_intact_checkpoint_without_renaming(finished, tmp_path):
+    from proxrl.train import load_run
+
+    d = _copy(finished, tmp_path)
+    _ckpt(d, 4).write_bytes(b"")
+    with pytest.warns(UserWarning, match=r"using .*ckpt_00000003.msgpack, the newest intact checkpoint; skipped"):
+        *_, meta = load_run(d)
+    assert meta["iteration"] == 3 and _ckpt(d, 4).exists()
