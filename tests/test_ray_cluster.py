@@ -184,3 +184,7 @@ def test_a_sweep_through_ray_address_survives_losing_a_node(cluster, tmp_path):
     assert lost["status"] == "resumed", (lost, at_kill)
     others = {r["status"] for r in results if Path(r["run_dir"]) != run_dir}
     assert others <= {"trained", "resumed"}
+    print(  # the figures of docs/sweeps.md (pytest -s)
+        f"\nnode 2 lost with {run_dir.name} at its checkpoint {at_kill}/{ITERATIONS}; {len(results)} results, one per "
+        f"trial: " + ", ".join(f"{Path(r['run_dir']).name} {r['status']} on node {r['node_id'][:6]}" for r in results)
+    )
