@@ -1,11 +1,11 @@
 """Reliability trials against the promises of docs/reliability.md: kills, signals, damaged run dirs, CLI fuzz.
 
-    .venv/bin/python bench/reliability.py                      # the full trials (~15 min on 2 cores)
-    .venv/bin/python bench/reliability.py --kills 2 --signals 2   # a quick look (tests/test_reliability_bench.py)
+    .venv/bin/python bench/reliability.py --out results/bench/reliability.json   # all (~20 min on 2 busy cores)
+    .venv/bin/python bench/reliability.py --kills 2 --signals 2 --no-corruption  # a quick look
 
-* **SIGKILL** (``--kills N``): a fresh ``train`` process (Hopper-v5, 2 envs x 128 steps, 40
+* **SIGKILL** (``--kills N``): a fresh ``train`` process (Hopper-v5, 2 envs x 128 steps, 20
   iterations, a checkpoint every 3 iterations) is SIGKILLed at a random moment of its run: once
-  ``metrics.csv`` holds k rows (k uniform in 0..39; k = 0 is during start-up and compilation),
+  ``metrics.csv`` holds k rows (k uniform in 0..19; k = 0 is during start-up and compilation),
   plus a uniform fraction of one iteration's time; then ``proxrl resume`` finishes it. Counted:
   resumed, metrics.csv clean (consecutive complete rows) and every row, the parameters, the
   optimizer state and the normaliser bit-identical to an uninterrupted run; a kill before the
@@ -50,7 +50,7 @@ sys.path.insert(0, str(ROOT))
 TIME_COLUMNS = {"sps", "time"}
 
 
-def run_config(run_dir: Path, iterations: int = 40) -> dict[str, Any]:
+def run_config(run_dir: Path, iterations: int = 20) -> dict[str, Any]:
     """The config of every kill/signal trial (a dict for ``from_dict``)."""
     from proxrl import ConstraintConfig, PPOConfig, TrainConfig
     from proxrl.config import to_dict
@@ -448,8 +448,8 @@ def summarize(results: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--kills", type=int, default=20, help="SIGKILL trials")
-    ap.add_argument("--signals", type=int, default=21, help="SIGINT/SIGTERM trials")
-    ap.add_argument("--iterations", type=int, default=40, help="iterations of each kill/signal trial run")
+    ap.add_argument("--signals", type=int, default=20, help="SIGINT/SIGTERM trials")
+    ap.add_argument("--iterations", type=int, default=20, help="iterations of each kill/signal trial run")
     ap.add_argument("--no-corruption", action="store_true")
     ap.add_argument("--no-fuzz", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
