@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from proxrl.checkpoint import CheckpointError
-from proxrl.config import ConfigError, TrainConfig, closest
+from proxrl.config import ConfigError, TrainConfig, closest, validate
 from proxrl.envs import EnvError
 from proxrl.evaluate import RenderUnavailable
 from proxrl.plugins import EnvKwargs, Imports, import_modules
@@ -310,6 +310,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
             evaluator = PeriodicEval(
                 cfg.run_dir or "", args.eval_every, args.eval_episodes, tensorboard=cfg.tensorboard
             )
+        validate(cfg)  # before the description below divides by the batch size
         where = f"run dir {cfg.run_dir}" if cfg.run_dir else "not saved (--no-save)"
         print(f"proxrl train: {cfg.algo} on {cfg.env}, {_describe_steps(cfg)}; {where}", flush=True)
         tracker = None
