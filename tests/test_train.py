@@ -121,7 +121,7 @@ def test_cli_train_writes_run_dir_and_eval_reads_it(tmp_path, capsys):
     except ImportError:  # no video support here: a one-line error that says how to get it
         assert main(["eval", str(run), "--episodes", "1", "--video"]) == 2
         err = capsys.readouterr().err
-        assert "pip install moviepy" in err and "MUJOCO_GL" in err
+        assert "moviepy" in err and "proxrl[video]" in err and "MUJOCO_GL" in err
 
 
 def test_checkpoint_restores_parameters_and_normaliser(tmp_path, small):
