@@ -8,7 +8,8 @@ BIN := $(VENV)/bin
 $(BIN)/proxrl: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --upgrade pip -q
-	$(BIN)/pip install -q -e ".[dev,ray,envpool,mjx]"
+	$(BIN)/pip install -q torch==2.13.0  # the CPU wheel first, so that stable-baselines3 never pulls a CUDA build
+	$(BIN)/pip install -q -e ".[dev,ray,envpool,mjx,sb3]"
 	touch $(BIN)/proxrl
 
 setup: $(BIN)/proxrl
@@ -25,13 +26,13 @@ run: setup
 
 ## Lint (ruff) and run the test suite.
 test: setup
-	$(BIN)/ruff check proxrl tests bench experiments
-	$(BIN)/ruff format --check proxrl tests bench experiments
+	$(BIN)/ruff check proxrl tests bench experiments examples
+	$(BIN)/ruff format --check proxrl tests bench experiments examples
 	$(BIN)/pytest -q
 
 format: setup
-	$(BIN)/ruff format proxrl tests bench experiments
-	$(BIN)/ruff check --fix proxrl tests bench experiments
+	$(BIN)/ruff format proxrl tests bench experiments examples
+	$(BIN)/ruff check --fix proxrl tests bench experiments examples
 
 bench: setup
 	$(BIN)/python bench/run.py
