@@ -1,0 +1,316 @@
+"""The HalfCheetah/Hopper study of results/halfcheetah_seeds and results/hopper, repeated in Stable-Baselines3:
+SB3's ``PPO`` against ``proxrl.sb3.PCPPO`` (entropy, squared distance, EMA anchor with decay 0.99, k = 0.01).
+
+    nice -n 19 .venv-torch/bin/python experiments/sb3_replication.py run --out runs/sb3_replication
+    .venv-torch/bin/python experiments/sb3_replication.py report --out runs/sb3_replication --results results/sb3
+
+``run`` trains the missing runs one at a time, each in its own process (``nice -n 19``, torch at one
+thread), in the order seed 0 of (HalfCheetah ppo, HalfCheetah pc-ppo, Hopper ppo, Hopper pc-ppo), then
+seed 1, ..., so that whatever has finished is paired by seed. It is resumable: finished runs (a
+``.done`` marker) are skipped; an unfinished run continues from its last checkpoint (every
+``--checkpoint-every`` steps: the model with its anchor and k, VecNormalize's statistics, the CSV so
+far). A continued run resets its environments, so it is not bit-identical to an uninterrupted one.
+
+Each run writes ``<out>/<env>/<algo>_seed<s>.csv`` with one row per rollout: ``global_step``,
+``episodic_return`` (mean undiscounted return of the episodes that ended in that rollout, from SB3's
+Monitor, before VecNormalize), ``episodic_length``, ``episodes``, ``entropy`` (the policy's Gaussian
+entropy after the rollout's update; state-independent std), ``log_std``, the proximity metrics, ``sps``.
+
+The protocol is proxrl's defaults (the paper's PPO): 8 envs x 256 steps, 10 epochs of 32 minibatches
+of 64, Adam 3e-4 annealed linearly to 0 (eps 1e-5), gamma 0.99, GAE 0.95, clip 0.2, value clipping
+0.2, c_v 0.5, no entropy bonus, gradient norm 0.5, advantage normalisation, separate 64-64 tanh actor
+and critic, log-std 0, observation and reward normalisation clipped at 10; 1M steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ENVS = ("HalfCheetah-v5", "Hopper-v5")
+ALGOS = ("ppo", "pc-ppo")
+HYPER = dict(
+    n_steps=256,
+    batch_size=64,
+    n_epochs=10,
+    gamma=0.99,
+    gae_lambda=0.95,
+    clip_range=0.2,
+    clip_range_vf=0.2,
+    ent_coef=0.0,
+    vf_coef=0.5,
+    max_grad_norm=0.5,
+    normalize_advantage=True,
+)
+N_ENVS = 8
+PROXIMITY = {"statistic": "entropy", "distance": "squared", "anchor": "ema", "decay": 0.99, "k": 0.01}
+COLUMNS = ["global_step", "iteration", "episodic_return", "episodic_length", "episodes", "entropy", "log_std"]
+COLUMNS += [f"proximity/entropy/{k}" for k in ("statistic", "anchor", "distance", "penalty", "k")]
+COLUMNS += ["sps", "time"]
+
+
+def run_paths(out: Path, env_id: str, algo: str, seed: int) -> dict[str, Path]:
+    d = out / env_id
+    stem = f"{algo}_seed{seed}"
+    return {
+        "csv": d / f"{stem}.csv",
+        "done": d / f"{stem}.done",
+        "ckpt": d / "checkpoints" / stem,
+    }
+
+
+def train_one(out: Path, env_id: str, algo: str, seed: int, total_steps: int, checkpoint_every: int) -> None:
+    """One run in this process (resumes from its checkpoint if there is one)."""
+    import numpy as np
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from proxrl.sb3 import PCPPO
+
+    torch.set_num_threads(1)
+    paths = run_paths(out, env_id, algo, seed)
+    paths["csv"].parent.mkdir(parents=True, exist_ok=True)
+    ckpt = paths["ckpt"]
+    cls = PCPPO if algo == "pc-ppo" else PPO
+    venv = make_vec_env(env_id, n_envs=N_ENVS, seed=seed)
+    batch = N_ENVS * HYPER["n_steps"]
+    # proxrl's (and CleanRL's) annealing: update i of N at lr * (1 - (i - 1) / N). SB3 evaluates the schedule
+    # after the rollout, at progress 1 - i / N, so shift it by one update.
+    anneal = lambda progress: 3e-4 * min(1.0, progress + batch / total_steps)
+    resumed = (ckpt / "model.zip").exists() and (ckpt / "vecnormalize.pkl").exists()
+    if resumed:
+        env = VecNormalize.load(str(ckpt / "vecnormalize.pkl"), venv)
+        model = cls.load(ckpt / "model.zip", env=env, device="cpu")
+        with open(paths["csv"]) as fh:  # keep the rows up to the checkpoint
+            rows = [r for r in csv.DictReader(fh) if int(r["global_step"]) <= model.num_timesteps]
+        start = model.num_timesteps
+    else:
+        env = VecNormalize(venv, norm_obs=True, norm_reward=True, clip_obs=10.0, clip_reward=10.0, gamma=0.99)
+        kw = dict(HYPER, learning_rate=anneal, seed=seed, device="cpu", verbose=0)
+        kw["policy_kwargs"] = dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh)
+        if algo == "pc-ppo":
+            kw["proximity"] = dict(PROXIMITY)
+        model = cls("MlpPolicy", env, **kw)
+        rows, start = [], 0
+
+    t0 = time.time()
+    fh = open(paths["csv"], "w", newline="")  # noqa: SIM115
+    writer = csv.DictWriter(fh, fieldnames=COLUMNS)
+    writer.writeheader()
+    writer.writerows(rows)
+    fh.flush()
+
+    class Recorder(BaseCallback):
+        """One CSV row per rollout; a checkpoint every ``checkpoint_every`` steps."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.returns: list[float] = []
+            self.lengths: list[float] = []
+            self.iteration = len(rows)
+            self.last_ckpt = start
+            self.t_last, self.steps_last = time.time(), start
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                if "episode" in info:
+                    self.returns.append(float(info["episode"]["r"]))
+                    self.lengths.append(float(info["episode"]["l"]))
+            return True
+
+        def _on_rollout_start(self) -> None:
+            if self.iteration == len(rows) and self.num_timesteps == start:
+                return  # the first rollout: nothing trained yet
+            self._write()
+
+        def _write(self) -> None:
+            m = self.model
+            self.iteration += 1
+            now = time.time()
+            log_std = m.policy.log_std.detach()
+            ent = float(torch.sum(log_std + 0.5 * (np.log(2 * np.pi) + 1.0)))
+            vals = m.logger.name_to_value
+            row = {
+                "global_step": m.num_timesteps,
+                "iteration": self.iteration,
+                "episodic_return": np.mean(self.returns) if self.returns else "",
+                "episodic_length": np.mean(self.lengths) if self.lengths else "",
+                "episodes": len(self.returns),
+                "entropy": ent,
+                "log_std": float(log_std.mean()),
+                "sps": (m.num_timesteps - self.steps_last) / max(now - self.t_last, 1e-9),
+                "time": now - t0,
+            }
+            for k in COLUMNS:
+                if k.startswith("proximity/"):
+                    row[k] = vals.get(k, "")
+            writer.writerow(row)
+            fh.flush()
+            self.returns, self.lengths = [], []
+            self.t_last, self.steps_last = now, m.num_timesteps
+            if checkpoint_every and m.num_timesteps - self.last_ckpt >= checkpoint_every:
+                ckpt.mkdir(parents=True, exist_ok=True)
+                m.save(ckpt / "model_tmp.zip")
+                os.replace(ckpt / "model_tmp.zip", ckpt / "model.zip")
+                m.get_vec_normalize_env().save(str(ckpt / "vecnormalize.pkl"))
+                self.last_ckpt = m.num_timesteps
+
+        def _on_training_end(self) -> None:
+            self._write()
+
+    rec = Recorder()
+    model.learn(total_steps - start, callback=rec, reset_num_timesteps=not resumed)
+    fh.close()
+    paths["done"].write_text(
+        json.dumps({"steps": model.num_timesteps, "resumed": resumed, "seconds": time.time() - t0})
+    )
+
+
+def plan(seeds: list[int], envs: list[str], algos: list[str]) -> list[tuple[str, str, int]]:
+    return [(e, a, s) for s in seeds for e in envs for a in algos]
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    out = Path(args.out)
+    for env_id, algo, seed in plan(args.seeds, args.envs, args.algos):
+        if run_paths(out, env_id, algo, seed)["done"].exists():
+            continue
+        cmd = ["nice", "-n", "19", sys.executable, __file__, "one", "--out", str(out), "--env", env_id]
+        cmd += ["--algo", algo, "--seed", str(seed), "--total-steps", str(args.total_steps)]
+        cmd += ["--checkpoint-every", str(args.checkpoint_every)]
+        print(time.strftime("%H:%M:%S"), "start", env_id, algo, seed, flush=True)
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+        subprocess.run(cmd, check=True, env=env)
+        print(time.strftime("%H:%M:%S"), "done", env_id, algo, seed, flush=True)
+
+
+def cmd_one(args: argparse.Namespace) -> None:
+    train_one(Path(args.out), args.env, args.algo, args.seed, args.total_steps, args.checkpoint_every)
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    """Copy the finished runs' CSVs to --results and write REPORT.md (see results/sb3/REPORT.md)."""
+    import shutil
+
+    import numpy as np
+
+    from proxrl.analysis import binned_curve, bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
+    from proxrl.plotting import plot_metric
+
+    out, res = Path(args.out), Path(args.results)
+    res.mkdir(parents=True, exist_ok=True)
+    status, lines = [], []
+    for env_id in args.envs:
+        groups: dict[str, dict[int, dict]] = {a: {} for a in args.algos}
+        partial: dict[str, dict[int, float]] = {a: {} for a in args.algos}
+        for algo in args.algos:
+            for s in args.seeds:
+                p = run_paths(out, env_id, algo, s)
+                if p["done"].exists():
+                    dst = res / env_id / f"{algo}_seed{s}.csv"
+                    dst.parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copy(p["csv"], dst)
+                    groups[algo][s] = read_metrics(dst)
+                elif p["csv"].exists():
+                    m = read_metrics(p["csv"])
+                    if m and len(m.get("global_step", [])):
+                        partial[algo][s] = float(m["global_step"][-1])
+        for algo in args.algos:
+            done = sorted(groups[algo])
+            status.append(
+                f"| {env_id} | {algo} | {len(done)} | {', '.join(map(str, done)) or '-'} | "
+                + (", ".join(f"seed {s} at {int(v):,} steps" for s, v in partial[algo].items()) or "-")
+                + " |"
+            )
+        done_groups = {a: list(g.values()) for a, g in groups.items() if g}
+        if done_groups:
+            plot_metric(done_groups, "episodic_return", res / env_id / "reward.png", "episodic return", env_id)
+            plot_metric(done_groups, "entropy", res / env_id / "entropy.png", "policy entropy", f"{env_id}: entropy")
+        lines += [f"### {env_id}", ""]
+        lines += ["| method | seeds done | final return | IQM | 95% CI | final entropy |", "|---|---|---|---|---|---|"]
+        finals, ents = {}, {}
+        for algo in args.algos:
+            runs = groups[algo]
+            if not runs:
+                lines.append(f"| {algo} | 0 | - | - | - | - |")
+                continue
+            f = {s: final_return(m["global_step"], m["episodic_return"]) for s, m in runs.items()}
+            e = {s: float(np.nanmean(m["entropy"][-20:])) for s, m in runs.items()}
+            finals[algo], ents[algo] = f, e
+            x = np.array(list(f.values()))
+            lo, hi = bootstrap_ci(x) if len(x) > 1 else (float("nan"), float("nan"))
+            lines.append(
+                f"| {algo} | {len(x)} | {x.mean():.0f} | {iqm(x):.0f} | [{lo:.0f}, {hi:.0f}] | "
+                f"{np.mean(list(e.values())):.2f} |"
+            )
+        lines.append("")
+        if len(finals) == 2:
+            a, b = args.algos[1], args.algos[0]
+            fa, fb = np.array(list(finals[a].values())), np.array(list(finals[b].values()))
+            paired = sorted(set(finals[a]) & set(finals[b]))
+            if len(fa) > 1 and len(fb) > 1:
+                lo, hi = bootstrap_diff_ci(fa, fb)
+                lines.append(f"- {a} minus {b}, unpaired: {fa.mean() - fb.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}])")
+            if len(paired) > 1:
+                d = np.array([finals[a][s] - finals[b][s] for s in paired])
+                lo, hi = bootstrap_ci(d)
+                lines.append(f"- paired by seed ({len(paired)} seeds): {d.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}])")
+            for algo in args.algos:
+                lines.append(
+                    f"- {algo} final returns by seed: "
+                    + ", ".join(f"{s}: {v:.0f}" for s, v in sorted(finals[algo].items()))
+                    + "; final entropy: "
+                    + ", ".join(f"{s}: {v:.2f}" for s, v in sorted(ents[algo].items()))
+                )
+            edges = np.linspace(0, 1_000_000, 11)
+            for algo in args.algos:
+                curves = [binned_curve(m["global_step"], m["entropy"], edges) for m in groups[algo].values()]
+                lines.append(
+                    f"- {algo} mean entropy per 100k steps: " + ", ".join(f"{v:.2f}" for v in np.mean(curves, 0))
+                )
+            lines.append("")
+    summary = {
+        "machine": f"{os.cpu_count()} cores, {platform.platform()}",
+        "status": status,
+        "results": lines,
+    }
+    (res / "summary.json").write_text(json.dumps(summary, indent=1))
+    print("| env | method | runs done | seeds | unfinished |\n|---|---|---|---|---|")
+    print("\n".join(status))
+    print()
+    print("\n".join(lines))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("run", "one", "report"):
+        p = sub.add_parser(name)
+        p.add_argument("--out", default="runs/sb3_replication")
+        p.add_argument("--total-steps", type=int, default=1_000_000)
+        p.add_argument("--checkpoint-every", type=int, default=100_000)
+        p.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
+        p.add_argument("--envs", nargs="+", default=list(ENVS))
+        p.add_argument("--algos", nargs="+", default=list(ALGOS))
+        if name == "one":
+            p.add_argument("--env", required=True)
+            p.add_argument("--algo", required=True, choices=ALGOS)
+            p.add_argument("--seed", type=int, required=True)
+        if name == "report":
+            p.add_argument("--results", default="results/sb3")
+    args = ap.parse_args()
+    {"run": cmd_run, "one": cmd_one, "report": cmd_report}[args.cmd](args)
+
+
+if __name__ == "__main__":
+    main()
