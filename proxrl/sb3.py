@@ -26,6 +26,7 @@ rollout's minibatches) beside SB3's ``train/*`` keys.
 from __future__ import annotations
 
 import ast
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -126,7 +127,21 @@ def make_constraints(spec: ProximitySpec) -> pxt.ConstraintSet:
         return spec
     if isinstance(spec, (pxt.Constraint, Mapping, str)):
         spec = [spec]
-    return pxt.combine(*(_one(s) for s in spec))
+    constraints = pxt.combine(*(_one(s) for s in spec))
+    for c in constraints.constraints:
+        per_state = getattr(c.statistic, "per_state", False)
+        if not c.anchor.tracks_params and per_state:
+            raise ValueError(
+                f"proximity {c.name!r}: an EMA of a per-state statistic is meaningless across minibatches "
+                "(different states each time); use anchor='ema' or 'previous'"
+            )
+        if c.anchor.name == "previous":
+            warnings.warn(
+                f"proximity {c.name!r}: anchor='previous' moves after every optimizer step, so the penalty's "
+                "gradient is zero at every step (the anchor is the current iterate): the constraint has no effect",
+                stacklevel=2,
+            )
+    return constraints
 
 
 def _zeros_obs(space: spaces.Space, device: torch.device) -> Any:

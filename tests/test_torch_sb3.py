@@ -139,3 +139,12 @@ def test_zoo_style_hyperparameters():
         PCPPO("MlpPolicy", "CartPole-v1", proximity={"update": "exact"}, **SMALL)
     with pytest.raises(ValueError):
         PCPPO("MlpPolicy", "CartPole-v1", proximity={"kk": 1}, **SMALL)
+
+
+def test_constraint_checks():
+    with pytest.raises(ValueError, match="per-state"):
+        PCPPO("MlpPolicy", "Pendulum-v1", proximity={"statistic": "mean_action", "anchor": "ema_statistic"}, **SMALL)
+    with pytest.warns(UserWarning, match="no effect"):
+        PCPPO("MlpPolicy", "Pendulum-v1", proximity={"anchor": "previous"}, **SMALL)
+    two = PCPPO("MlpPolicy", "Pendulum-v1", proximity=[{}, {"statistic": "mean_action", "k": 0.1}], **SMALL)
+    assert [c.name for c in two.proximity.constraints] == ["entropy", "mean_action"]
