@@ -198,21 +198,118 @@ def cmd_one(args: argparse.Namespace) -> None:
     train_one(Path(args.out), args.env, args.algo, args.seed, args.total_steps, args.checkpoint_every)
 
 
-def cmd_report(args: argparse.Namespace) -> None:
-    """Copy the finished runs' CSVs to --results and write REPORT.md (see results/sb3/REPORT.md)."""
-    import shutil
+PROXRL = {  # the JAX study this replicates (results/halfcheetah_seeds, results/hopper; 10 seeds each)
+    "HalfCheetah-v5": "proxrl: PPO 1738, PC-PPO 2584, difference +846 (95% CI [386, 1313]); 6/10 PC-PPO seeds "
+    "left PPO's plateau (1,684-1,826), 0/10 PPO seeds",
+    "Hopper-v5": "proxrl: PPO 2593, PC-PPO 2657, difference 95% CI [-338, 405] (no effect); final entropy 0.19 vs 0.50",
+}
+CLAIMS = {
+    "HalfCheetah-v5": "does the HalfCheetah effect (+846 [386, 1313] in proxrl) replicate in SB3?",
+    "Hopper-v5": "does the Hopper null result replicate in SB3?",
+}
+MIN_SEEDS = 10
 
+
+def _env_section(env_id: str, groups: dict, algos: list[str], res: Path) -> tuple[list[str], str]:
+    """The tables and lines of one environment, and its one-sentence verdict (or why there is none)."""
     import numpy as np
 
-    from proxrl.analysis import binned_curve, bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
+    from proxrl.analysis import binned_curve, bootstrap_ci, bootstrap_diff_ci, final_return, iqm
     from proxrl.plotting import plot_metric
+
+    lines = [f"### {env_id}", "", PROXRL[env_id] + ".", ""]
+    done_groups = {a: list(g.values()) for a, g in groups.items() if g}
+    if done_groups:
+        plot_metric(done_groups, "episodic_return", res / env_id / "reward.png", "episodic return", env_id)
+        plot_metric(done_groups, "entropy", res / env_id / "entropy.png", "policy entropy", f"{env_id}: entropy")
+    lines += ["| method | finished runs | final return | IQM | 95% CI | final entropy |", "|---|---|---|---|---|---|"]
+    finals: dict[str, dict[int, float]] = {}
+    ents: dict[str, dict[int, float]] = {}
+    for algo in algos:
+        runs = groups[algo]
+        if not runs:
+            lines.append(f"| {algo} | 0 | - | - | - | - |")
+            continue
+        finals[algo] = {s: final_return(m["global_step"], m["episodic_return"]) for s, m in runs.items()}
+        ents[algo] = {s: float(np.nanmean(m["entropy"][-20:])) for s, m in runs.items()}
+        x = np.array(list(finals[algo].values()))
+        ci = "[{:.0f}, {:.0f}]".format(*bootstrap_ci(x)) if len(x) > 1 else "n/a (1 run)"
+        lines.append(
+            f"| {algo} | {len(x)} | {x.mean():.0f} | {iqm(x):.0f} | {ci} | {np.mean(list(ents[algo].values())):.2f} |"
+        )
+    lines.append("")
+    for algo in algos:
+        if algo in finals:
+            lines.append(
+                f"- {algo}, final return by seed: "
+                + ", ".join(f"{s}: {v:.0f}" for s, v in sorted(finals[algo].items()))
+                + "; final entropy: "
+                + ", ".join(f"{s}: {v:.2f}" for s, v in sorted(ents[algo].items()))
+            )
+            edges = np.linspace(0, 1_000_000, 11)
+            curves = [binned_curve(m["global_step"], m["entropy"], edges) for m in groups[algo].values()]
+            lines.append(
+                f"- {algo}, mean entropy per 100k steps: " + ", ".join(f"{v:.2f}" for v in np.mean(curves, axis=0))
+            )
+    base, pc = algos[0], algos[-1]
+    if base in finals and pc in finals:
+        fb, fp = np.array(list(finals[base].values())), np.array(list(finals[pc].values()))
+        if len(fb) > 1 and len(fp) > 1:
+            lo, hi = bootstrap_diff_ci(fp, fb)
+            lines.append(f"- {pc} minus {base}, unpaired: {fp.mean() - fb.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}])")
+        paired = sorted(set(finals[base]) & set(finals[pc]))
+        if paired:
+            d = np.array([finals[pc][s] - finals[base][s] for s in paired])
+            ci = "95% CI [{:.0f}, {:.0f}]".format(*bootstrap_ci(d)) if len(d) > 1 else "no CI from 1 pair"
+            lines.append(f"- {pc} minus {base}, paired by seed ({len(paired)} seeds): {d.mean():+.0f} ({ci})")
+        lo_b, hi_b = fb.min(), fb.max()
+        above = sorted(s for s, v in finals[pc].items() if v > hi_b)
+        lines.append(
+            f"- {base}'s final returns span {lo_b:.0f}-{hi_b:.0f}; {pc} seeds above {base}'s best: "
+            f"{len(above)}/{len(fp)} ({', '.join(map(str, above)) or 'none'}) (descriptive)"
+        )
+    lines.append("")
+    n = min((len(groups[a]) for a in algos), default=0)
+    if n < MIN_SEEDS:
+        verdict = (
+            f"{CLAIMS[env_id]} **No verdict**: only {n} of {MIN_SEEDS} seeds per method have finished, and no "
+            "conclusion is drawn from incomplete runs."
+        )
+    else:
+        lo, hi = bootstrap_diff_ci(np.array(list(finals[pc].values())), np.array(list(finals[base].values())))
+        diff = np.mean(list(finals[pc].values())) - np.mean(list(finals[base].values()))
+        if env_id == "HalfCheetah-v5":
+            ok = lo > 0
+            verdict = (
+                f"{CLAIMS[env_id]} {'Yes' if ok else 'No'}: in SB3 PC-PPO minus PPO is {diff:+.0f} "
+                f"(95% CI [{lo:.0f}, {hi:.0f}]), "
+                + ("above 0." if ok else "an interval that includes 0 or lies below it.")
+            )
+        else:
+            ok = lo <= 0 <= hi
+            verdict = (
+                f"{CLAIMS[env_id]} {'Yes' if ok else 'No'}: in SB3 PC-PPO minus PPO is {diff:+.0f} "
+                f"(95% CI [{lo:.0f}, {hi:.0f}]), " + ("an interval that includes 0." if ok else "excluding 0.")
+            )
+    return lines, verdict
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    """Copy the finished runs' CSVs to --results and write its REPORT.md (status, tables, one verdict per claim)."""
+    import shutil
+
+    from proxrl.analysis import read_metrics
 
     out, res = Path(args.out), Path(args.results)
     res.mkdir(parents=True, exist_ok=True)
-    status, lines = [], []
+    status = [
+        "| env | method | finished runs | seeds finished | unfinished (last step in its CSV) |",
+        "|---|---|---|---|---|",
+    ]
+    body, verdicts = [], []
     for env_id in args.envs:
         groups: dict[str, dict[int, dict]] = {a: {} for a in args.algos}
-        partial: dict[str, dict[int, float]] = {a: {} for a in args.algos}
+        partial: dict[str, dict[int, int]] = {a: {} for a in args.algos}
         for algo in args.algos:
             for s in args.seeds:
                 p = run_paths(out, env_id, algo, s)
@@ -223,72 +320,43 @@ def cmd_report(args: argparse.Namespace) -> None:
                     groups[algo][s] = read_metrics(dst)
                 elif p["csv"].exists():
                     m = read_metrics(p["csv"])
-                    if m and len(m.get("global_step", [])):
-                        partial[algo][s] = float(m["global_step"][-1])
-        for algo in args.algos:
+                    partial[algo][s] = int(m["global_step"][-1]) if m else 0
             done = sorted(groups[algo])
             status.append(
-                f"| {env_id} | {algo} | {len(done)} | {', '.join(map(str, done)) or '-'} | "
-                + (", ".join(f"seed {s} at {int(v):,} steps" for s, v in partial[algo].items()) or "-")
+                f"| {env_id} | {algo} | {len(done)} of {len(args.seeds)} | {', '.join(map(str, done)) or '-'} | "
+                + (", ".join(f"seed {s}: {v:,}" for s, v in partial[algo].items()) or "-")
                 + " |"
             )
-        done_groups = {a: list(g.values()) for a, g in groups.items() if g}
-        if done_groups:
-            plot_metric(done_groups, "episodic_return", res / env_id / "reward.png", "episodic return", env_id)
-            plot_metric(done_groups, "entropy", res / env_id / "entropy.png", "policy entropy", f"{env_id}: entropy")
-        lines += [f"### {env_id}", ""]
-        lines += ["| method | seeds done | final return | IQM | 95% CI | final entropy |", "|---|---|---|---|---|---|"]
-        finals, ents = {}, {}
-        for algo in args.algos:
-            runs = groups[algo]
-            if not runs:
-                lines.append(f"| {algo} | 0 | - | - | - | - |")
-                continue
-            f = {s: final_return(m["global_step"], m["episodic_return"]) for s, m in runs.items()}
-            e = {s: float(np.nanmean(m["entropy"][-20:])) for s, m in runs.items()}
-            finals[algo], ents[algo] = f, e
-            x = np.array(list(f.values()))
-            lo, hi = bootstrap_ci(x) if len(x) > 1 else (float("nan"), float("nan"))
-            lines.append(
-                f"| {algo} | {len(x)} | {x.mean():.0f} | {iqm(x):.0f} | [{lo:.0f}, {hi:.0f}] | "
-                f"{np.mean(list(e.values())):.2f} |"
-            )
-        lines.append("")
-        if len(finals) == 2:
-            a, b = args.algos[1], args.algos[0]
-            fa, fb = np.array(list(finals[a].values())), np.array(list(finals[b].values()))
-            paired = sorted(set(finals[a]) & set(finals[b]))
-            if len(fa) > 1 and len(fb) > 1:
-                lo, hi = bootstrap_diff_ci(fa, fb)
-                lines.append(f"- {a} minus {b}, unpaired: {fa.mean() - fb.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}])")
-            if len(paired) > 1:
-                d = np.array([finals[a][s] - finals[b][s] for s in paired])
-                lo, hi = bootstrap_ci(d)
-                lines.append(f"- paired by seed ({len(paired)} seeds): {d.mean():+.0f} (95% CI [{lo:.0f}, {hi:.0f}])")
-            for algo in args.algos:
-                lines.append(
-                    f"- {algo} final returns by seed: "
-                    + ", ".join(f"{s}: {v:.0f}" for s, v in sorted(finals[algo].items()))
-                    + "; final entropy: "
-                    + ", ".join(f"{s}: {v:.2f}" for s, v in sorted(ents[algo].items()))
-                )
-            edges = np.linspace(0, 1_000_000, 11)
-            for algo in args.algos:
-                curves = [binned_curve(m["global_step"], m["entropy"], edges) for m in groups[algo].values()]
-                lines.append(
-                    f"- {algo} mean entropy per 100k steps: " + ", ".join(f"{v:.2f}" for v in np.mean(curves, 0))
-                )
-            lines.append("")
-    summary = {
-        "machine": f"{os.cpu_count()} cores, {platform.platform()}",
-        "status": status,
-        "results": lines,
-    }
-    (res / "summary.json").write_text(json.dumps(summary, indent=1))
-    print("| env | method | runs done | seeds | unfinished |\n|---|---|---|---|---|")
-    print("\n".join(status))
-    print()
-    print("\n".join(lines))
+        lines, verdict = _env_section(env_id, groups, args.algos, res)
+        body += lines
+        verdicts.append(f"- {verdict}")
+    cmd = "nice -n 19 .venv-torch/bin/python experiments/sb3_replication.py run --out " + args.out
+    report = [
+        "# SB3 replication: PPO vs PC-PPO (proxrl.sb3.PCPPO) on HalfCheetah-v5 and Hopper-v5",
+        "",
+        "Runs: `" + cmd + "` (resumable; run it again to continue).",
+        f"Report: `.venv-torch/bin/python experiments/sb3_replication.py report --out {args.out} "
+        f"--results {args.results}`",
+        f"Machine: {os.cpu_count()} cores, {platform.platform()}; one training process at a time, torch at 1 thread.",
+        "Protocol: proxrl's defaults (results/hopper, results/halfcheetah_seeds), see the docstring of "
+        "experiments/sb3_replication.py; PC-PPO = entropy, squared distance, EMA anchor (decay 0.99), k = 0.01. "
+        "Final return: mean episodic return over the last 100k steps; CIs: 95% percentile bootstrap over seeds; "
+        "final entropy: mean over the last 20 rollouts.",
+        "",
+        "## Verdicts",
+        "",
+        *verdicts,
+        "",
+        "## Which runs are done",
+        "",
+        *status,
+        "",
+        "## Results of the finished runs",
+        "",
+        *body,
+    ]
+    (res / "REPORT.md").write_text("\n".join(report) + "\n")
+    print("\n".join(report))
 
 
 def main() -> None:
