@@ -148,3 +148,21 @@ def test_constraint_checks():
         PCPPO("MlpPolicy", "Pendulum-v1", proximity={"anchor": "previous"}, **SMALL)
     two = PCPPO("MlpPolicy", "Pendulum-v1", proximity=[{}, {"statistic": "mean_action", "k": 0.1}], **SMALL)
     assert [c.name for c in two.proximity.constraints] == ["entropy", "mean_action"]
+
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "Pendulum-v1"])
+def test_policy_output_is_sb3s_distribution(env_id):
+    from proxrl.sb3 import policy_output
+
+    model = PPO("MlpPolicy", env_id, **SMALL)
+    obs = torch.as_tensor(np.stack([model.observation_space.sample() for _ in range(5)]))
+    out = policy_output(model.policy, obs)
+    dist = model.policy.get_distribution(obs)
+    with torch.no_grad():
+        assert torch.allclose(pxt.statistics.entropy(out), dist.entropy().mean())
+        assert torch.allclose(out.value, model.policy.predict_values(obs).flatten())
+        if out.is_categorical:
+            assert torch.allclose(torch.log_softmax(out.logits, -1), dist.distribution.logits)
+        else:
+            assert torch.equal(out.mean, dist.distribution.mean)
+            assert torch.equal(out.log_std.exp(), dist.distribution.stddev)
