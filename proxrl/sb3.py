@@ -1,7 +1,7 @@
 """PC-PPO for Stable-Baselines3: :class:`PCPPO`, a drop-in for ``stable_baselines3.PPO`` with ``proximity=``.
 
-PPO's clipped objective plus the proximity penalty of the paper (the fast update, Algorithm 2):
-each minibatch minimises
+PPO's clipped objective plus the proximity penalty of the paper. With the fast update (Algorithm 2,
+the default) each minibatch minimises
 
     L(theta) = L_clip(theta) + c_v L_V(theta) - c_e H(theta) + sum_i k_i d_i(sg f_i(theta~_i), f_i(theta))
 
@@ -11,6 +11,9 @@ anchor moves (``theta~ <- decay theta~ + (1 - decay) theta`` for the EMA); after
 is updated with the rollout's mean distance. Everything else (rollouts, GAE, callbacks, schedules,
 ``predict``) is SB3's. The anchors and k travel in ``model.save`` (a ``proximity_states`` entry
 beside ``policy`` and ``policy.optimizer``) and come back with ``PCPPO.load``.
+
+With ``proximity_update="exact"`` (Algorithm 1) the optimizer steps on PPO's loss alone and
+:func:`proxrl.torch.exact.exact_step` then solves the proximal map of the penalty (docs/pytorch.md).
 
 Example::
 
@@ -86,12 +89,10 @@ def _one(spec: Any) -> pxt.Constraint:
         raise TypeError(f"proximity: {spec!r} is neither a proxrl.torch.Constraint nor a dict")
     s = {**DEFAULT_PROXIMITY, "k": 0.01, **spec}
     known = {"statistic", "distance", "anchor", "decay", "k", "magnitude", "k_decay", "k_final", "num_updates"}
-    known |= {"target", "huber_delta", "name", "update"}
+    known |= {"target", "huber_delta", "name"}
     unknown = set(s) - known
     if unknown:
         raise ValueError(f"proximity: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    if s.get("update", "fast") != "fast":
-        raise NotImplementedError("proxrl.sb3.PCPPO has the fast update only; docs/pytorch.md says why")
     anchor = {"ema": pxt.anchors.ema, "ema_statistic": pxt.anchors.ema_statistic}.get(s["anchor"])
     if s["anchor"] == "previous":
         anc = pxt.anchors.previous()
@@ -134,12 +135,6 @@ def make_constraints(spec: ProximitySpec) -> pxt.ConstraintSet:
             raise ValueError(
                 f"proximity {c.name!r}: an EMA of a per-state statistic is meaningless across minibatches "
                 "(different states each time); use anchor='ema' or 'previous'"
-            )
-        if c.anchor.name == "previous":
-            warnings.warn(
-                f"proximity {c.name!r}: anchor='previous' moves after every optimizer step, so the penalty's "
-                "gradient is zero at every step (the anchor is the current iterate): the constraint has no effect",
-                stacklevel=2,
             )
     return constraints
 
@@ -189,17 +184,47 @@ class _Mean:
         return [(n, self.get(n)) for n in self.sums]
 
 
+EXACT_DEFAULTS: dict[str, Any] = {"noise": 0.0, "step_size": 1.0, "tol": 1e-7, "max_steps": 20, "fallback_steps": 100}
+
+
 class PCPPO(PPO):
-    """``stable_baselines3.PPO`` with proximity constraints (PC-PPO, the fast update).
+    """``stable_baselines3.PPO`` with proximity constraints (PC-PPO).
 
     Takes PPO's arguments plus ``proximity`` (see :func:`make_constraints`; default: entropy, squared
-    distance, EMA anchor with decay 0.99, k = 0.01). With every k = 0 it trains exactly as ``PPO``.
+    distance, EMA anchor with decay 0.99, k = 0.01), ``proximity_update`` (``"fast"``: Algorithm 2, the
+    penalty added to the loss; ``"exact"``: Algorithm 1, :func:`proxrl.torch.exact.exact_step` after
+    the optimizer's step on PPO's loss alone) and ``proximity_exact`` (the inner loop's ``noise``,
+    ``step_size``, ``tol``, ``max_steps``, ``fallback_steps``). With every k = 0 the fast update trains
+    exactly as ``PPO`` (bit for bit); the exact update does up to rounding.
     """
 
-    def __init__(self, policy: Any, env: Any, *args: Any, proximity: ProximitySpec = None, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        *args: Any,
+        proximity: ProximitySpec = None,
+        proximity_update: str = "fast",
+        proximity_exact: Mapping[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
         setup = kwargs.pop("_init_setup_model", True)
         super().__init__(policy, env, *args, _init_setup_model=False, **kwargs)
+        if proximity_update not in ("fast", "exact"):
+            raise ValueError(f"proximity_update={proximity_update!r}: use 'fast' or 'exact'")
+        unknown = set(proximity_exact or {}) - set(EXACT_DEFAULTS)
+        if unknown:
+            raise ValueError(f"proximity_exact: unknown keys {sorted(unknown)}; known: {sorted(EXACT_DEFAULTS)}")
         self.proximity = make_constraints(proximity)
+        self.proximity_update = proximity_update
+        self.proximity_exact = {**EXACT_DEFAULTS, **(proximity_exact or {})}
+        for c in self.proximity.constraints:
+            if c.anchor.name == "previous" and proximity_update == "fast":
+                warnings.warn(
+                    f"proximity {c.name!r}: with the fast update, anchor='previous' (moved after every optimizer "
+                    "step) gives the penalty zero gradient at every step: the constraint has no effect",
+                    stacklevel=2,
+                )
         if setup:
             self._setup_model()
 
@@ -219,8 +244,8 @@ class PCPPO(PPO):
 
     def _minibatch_loss(
         self, batch: Any, clip: float, clip_vf: float | None
-    ) -> tuple[torch.Tensor, dict[str, float], tuple[pxt.ConstraintAux, ...]]:
-        """PPO's loss on one minibatch plus the proximity penalty, and what to log.
+    ) -> tuple[torch.Tensor, torch.Tensor, dict[str, float], tuple[pxt.ConstraintAux, ...]]:
+        """PPO's loss on one minibatch, the proximity penalty, and what to log.
 
         ratio r = exp(log pi(a|s) - log pi_old(a|s)); A normalised per minibatch when asked;
         L_clip = -mean min(r A, clip(r, 1 - eps, 1 + eps) A); L_V = mean (R - V_clipped)^2;
@@ -243,8 +268,7 @@ class PCPPO(PPO):
         penalty, aux = self.proximity.penalty(
             self.proximity_states.state, self.policy, policy_output, batch.observations
         )
-        loss = surrogate + self.ent_coef * neg_entropy + self.vf_coef * value_loss
-        loss = loss + penalty
+        ppo_loss = surrogate + self.ent_coef * neg_entropy + self.vf_coef * value_loss
         with torch.no_grad():
             log = {
                 "policy_gradient_loss": surrogate.item(),
@@ -252,13 +276,14 @@ class PCPPO(PPO):
                 "entropy_loss": neg_entropy.item(),
                 "clip_fraction": torch.mean((torch.abs(ratio - 1.0) > clip).float()).item(),
                 "approx_kl": torch.mean(torch.expm1(log_ratio) - log_ratio).item(),
-                "loss": loss.item(),
+                "loss": (ppo_loss + penalty).item(),
             }
-        return loss, log, aux
+        return ppo_loss, penalty, log, aux
 
     def train(self) -> None:
-        """n_epochs passes over the rollout in minibatches: one optimizer step on PPO's loss + penalty each,
-        then the anchors move; after the last step, each k is updated with its rollout-mean distance."""
+        """n_epochs passes over the rollout in minibatches, each one optimizer step on PPO's loss + penalty
+        (fast) or on PPO's loss followed by the proximal map of the penalty (exact); then the anchors move.
+        After the last step each k is updated with its rollout-mean distance."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         progress = self._current_progress_remaining
@@ -270,7 +295,7 @@ class PCPPO(PPO):
         for _epoch in range(self.n_epochs):
             last_epoch_kl = _Mean()
             for batch in self.rollout_buffer.get(self.batch_size):
-                loss, log, aux = self._minibatch_loss(batch, clip, clip_vf)
+                ppo_loss, penalty, log, aux = self._minibatch_loss(batch, clip, clip_vf)
                 last_epoch_kl.add("approx_kl", log["approx_kl"])
                 if self.target_kl is not None and log["approx_kl"] > 1.5 * self.target_kl:
                     stop = True
@@ -278,9 +303,22 @@ class PCPPO(PPO):
                         print(f"Early stopping at epoch {_epoch}: approx_kl {log['approx_kl']:.3f}")
                     break
                 self.policy.optimizer.zero_grad()
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
-                self.policy.optimizer.step()
+                if self.proximity_update == "fast":
+                    (ppo_loss + penalty).backward()
+                    torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                    self.policy.optimizer.step()
+                else:
+                    ppo_loss.backward()
+                    torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                    state, obs = self.proximity_states.state, batch.observations
+                    info = pxt.exact.exact_step(
+                        self.policy.optimizer,
+                        [p for g in self.policy.optimizer.param_groups for p in g["params"]],
+                        lambda: constraints.penalty(state, self.policy, policy_output, obs)[0],  # noqa: B023
+                        **self.proximity_exact,
+                    )
+                    for name, value in info._asdict().items():
+                        means.add(f"proximity/exact/{name}", value)
                 self.proximity_states.state = constraints.update_anchor(self.proximity_states.state, self.policy, aux)
                 for name, value in log.items():
                     means.add(name, value)

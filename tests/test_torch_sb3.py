@@ -4,6 +4,7 @@ VecNormalize, callbacks, evaluate_policy and RL Zoo style dict hyperparameters."
 from __future__ import annotations
 
 import random
+import warnings
 
 import numpy as np
 import pytest
@@ -135,8 +136,10 @@ def test_zoo_style_hyperparameters():
     hp["proximity"] = "{'statistic': 'entropy', 'distance': 'squared', 'anchor': 'ema', 'decay': 0.99, 'k': 0.01}"
     model = PCPPO("MlpPolicy", "CartPole-v1", device="cpu", **hp)
     assert model.proximity.constraints[0].name == "entropy"
-    with pytest.raises(NotImplementedError):
-        PCPPO("MlpPolicy", "CartPole-v1", proximity={"update": "exact"}, **SMALL)
+    with pytest.raises(ValueError):
+        PCPPO("MlpPolicy", "CartPole-v1", proximity={"update": "exact"}, **SMALL)  # that is proximity_update
+    with pytest.raises(ValueError):
+        PCPPO("MlpPolicy", "CartPole-v1", proximity_update="exactly", **SMALL)
     with pytest.raises(ValueError):
         PCPPO("MlpPolicy", "CartPole-v1", proximity={"kk": 1}, **SMALL)
 
@@ -166,3 +169,35 @@ def test_policy_output_is_sb3s_distribution(env_id):
         else:
             assert torch.equal(out.mean, dist.distribution.mean)
             assert torch.equal(out.log_std.exp(), dist.distribution.stddev)
+
+
+def test_exact_update():
+    steps = 2 * 64 * 2
+    ppo = PPO("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=3), **SMALL)
+    ppo.learn(steps)
+    ex0 = PCPPO(
+        "MlpPolicy",
+        make_vec_env("Pendulum-v1", n_envs=2, seed=3),
+        proximity={"k": 0.0},
+        proximity_update="exact",
+        **SMALL,
+    )
+    ex0.learn(steps)
+    a, b = _params(ppo), _params(ex0)
+    assert max(float(np.max(np.abs(a[k] - b[k]))) for k in a) < 1e-5  # Algorithm 1 with k = 0 is the plain step
+    ex = PCPPO(
+        "MlpPolicy",
+        make_vec_env("Pendulum-v1", n_envs=2, seed=3),
+        proximity={"k": 5.0, "decay": 0.9},
+        proximity_update="exact",
+        proximity_exact={"max_steps": 5},
+        **SMALL,
+    )
+    ex.learn(steps)
+    logged = ex.logger.name_to_value
+    assert logged["proximity/exact/inner_steps"] >= 1 and np.isfinite(logged["proximity/exact/residual"])
+    assert not np.allclose(_params(ex)["log_std"], a["log_std"])
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        PCPPO("MlpPolicy", "Pendulum-v1", proximity={"anchor": "previous"}, proximity_update="exact", **SMALL)

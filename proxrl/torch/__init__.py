@@ -15,7 +15,7 @@ The contract with a network is ``policy_fn(module, *inputs) -> PolicyOutput``::
 See docs/pytorch.md; :mod:`proxrl.sb3` has a Stable-Baselines3 PC-PPO built on it.
 """
 
-from proxrl.torch import anchors, distances, magnitudes, statistics
+from proxrl.torch import anchors, distances, exact, magnitudes, statistics
 from proxrl.torch.constraint import (
     Constraint,
     ConstraintAux,
@@ -38,6 +38,7 @@ __all__ = [
     "combine",
     "constraint",
     "distances",
+    "exact",
     "functional_policy",
     "magnitudes",
     "statistics",
