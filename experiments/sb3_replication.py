@@ -271,9 +271,10 @@ def _env_section(env_id: str, groups: dict, algos: list[str], res: Path) -> tupl
     lines.append("")
     n = min((len(groups[a]) for a in algos), default=0)
     if n < MIN_SEEDS:
+        counts = ", ".join(f"{a}: {len(groups[a])}" for a in algos)
         verdict = (
-            f"{CLAIMS[env_id]} **No verdict**: only {n} of {MIN_SEEDS} seeds per method have finished, and no "
-            "conclusion is drawn from incomplete runs."
+            f"{CLAIMS[env_id]} **No verdict**: of the {MIN_SEEDS} seeds per method, {counts} have finished, and "
+            "no conclusion is drawn from incomplete runs."
         )
     else:
         lo, hi = bootstrap_diff_ci(np.array(list(finals[pc].values())), np.array(list(finals[base].values())))
