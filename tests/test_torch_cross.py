@@ -257,3 +257,15 @@ if __name__ == "__main__":
         f"{len(CASES)} cases (statistic x distance x anchor x policy); max |penalty error| {worst['penalty']:.3g}, "
         f"max |gradient error| {worst['gradient']:.3g}"
     )
+
+
+@pytest.mark.parametrize("name", sorted(pxt.statistics.REGISTRY))
+def test_statistics_reject_a_non_policy_output_with_type_error(name):
+    with pytest.raises(TypeError):
+        pxt.statistics.get(name)((torch.zeros(2, 3), torch.zeros(3)))
+
+
+def test_combine_names_are_unique_even_when_a_suffix_is_taken():
+    a = pxt.constraint("entropy", "squared", pxt.anchors.ema(0.9), name="entropy_1")
+    b = pxt.constraint("entropy", "squared", pxt.anchors.ema(0.9))
+    assert [c.name for c in pxt.combine(a, b, b).constraints] == ["entropy_1", "entropy", "entropy_2"]

@@ -95,3 +95,12 @@ def test_exact_step_with_sgd_matches_jax_exact_update():
     assert info.inner_steps == int(jinfo.inner_steps) > 1
     err = max(float(np.max(np.abs(new[n] - p.detach().numpy()))) for n, p in zip(NAMES, params, strict=True))
     assert err < 1e-12, err
+
+
+def test_fallback_steps_zero_takes_no_lbfgs_step():
+    p1, _, net, tpen = _setup(k=0.5)
+    z = _to_torch(_perturb(p1, 11, 0.05))
+    P = [torch.full(t.shape, 200.0, dtype=torch.float64) for t in z]
+    theta, info = pxt.exact.proximal_map(tpen, list(net.parameters()), z, P, _to_torch(p1), fallback_steps=0)
+    assert info.fallback == 1.0 and info.inner_steps == 1  # the first step's residual grew, nothing followed
+    assert all(torch.equal(t, s) for t, s in zip(theta, _to_torch(p1), strict=True))

@@ -262,13 +262,17 @@ class ConstraintSet:
 
 
 def combine(*constraints: Constraint) -> ConstraintSet:
-    """The sum of ``constraints``; names repeated among them get ``_1``, ``_2``, ... suffixes."""
-    seen: dict[str, int] = {}
+    """The sum of ``constraints``; a name already taken gets the first free ``_1``, ``_2``, ... suffix, so all
+    names (and metric keys) are unique, also when a given name looks like a suffixed one."""
+    taken: set[str] = set()
     named = []
     for c in constraints:
         if isinstance(c, ConstraintSet):
             raise TypeError("combine takes Constraint objects; pass a ConstraintSet's .constraints unpacked")
-        n = seen.get(c.name, 0)
-        seen[c.name] = n + 1
-        named.append(c if n == 0 else Constraint(c.statistic, c.distance, c.anchor, c.magnitude, f"{c.name}_{n}"))
+        name, n = c.name, 0
+        while name in taken:
+            n += 1
+            name = f"{c.name}_{n}"
+        taken.add(name)
+        named.append(c if name == c.name else Constraint(c.statistic, c.distance, c.anchor, c.magnitude, name))
     return ConstraintSet(tuple(named))

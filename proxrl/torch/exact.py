@@ -108,7 +108,7 @@ def proximal_map(
             theta, G, r = new, G_new, r_new
         steps += 1
         grew = not ok
-    if grew:  # L-BFGS on V(u) = 1/2 ||u||^2 + penalty(z + sqrt(P) u)
+    if grew and fallback_steps > 0:  # L-BFGS on V(u) = 1/2 ||u||^2 + penalty(z + sqrt(P) u); 0 steps: none
         root = [torch.sqrt(p) for p in precond]
         u = [
             torch.where(s > 0, (t - zz) / torch.where(s > 0, s, torch.ones_like(s)), torch.zeros_like(s))

@@ -72,6 +72,7 @@ def get(name: str) -> Statistic:
 
 
 def _entropies(out: PolicyOutput) -> torch.Tensor:
+    require(out, who="entropy")  # the TypeError for a non-PolicyOutput comes first
     if out.is_categorical:
         return D.categorical_entropy(out.logits)
     require(out, "log_std", who="entropy")
@@ -111,6 +112,7 @@ def std(out: PolicyOutput) -> torch.Tensor:
 @register("distribution", "distribution", per_state=True)
 def distribution(out: PolicyOutput) -> PolicyOutput:
     """f = pi(.|s) as its parameters per state (mean and log-std, or logits); pair it with d = KL."""
+    require(out, who="distribution")
     if out.is_categorical:
         return PolicyOutput(logits=out.logits)
     require(out, "mean", "log_std", who="distribution")
