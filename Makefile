@@ -1,7 +1,7 @@
 # Two commands for a fresh machine: `make run` and `make test`.
 #   make run   installs the core only (pip install -e .: JAX, Flax, Gymnasium + MuJoCo, ...; about 1.1 GB)
 #   make test  installs what the test suite and the docs build need (.[test]: the core plus pytest, ruff, Ray,
-#              EnvPool, MJX, W&B and MkDocs; about 2.5 GB)
+#              EnvPool, MJX, W&B, MkDocs, PyTorch's CPU wheel and Stable-Baselines3; about 3 GB)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -22,8 +22,9 @@ $(CORE_STAMP): pyproject.toml | $(BIN)/python
 	@touch $@
 
 $(TEST_STAMP): pyproject.toml | $(BIN)/python
-	@echo ">> installing proxrl with the test extras (.[test]: pytest, ruff, hypothesis, Ray, EnvPool, MJX, W&B, MkDocs):"
-	@echo ">> about 2.5 GB; 4-8 minutes on a 2-core machine with a fast connection, once"
+	@echo ">> installing proxrl with the test extras (.[test]: pytest, ruff, hypothesis, Ray, EnvPool, MJX, W&B, MkDocs,"
+	@echo ">> PyTorch (CPU) and Stable-Baselines3): about 3 GB; 5-10 minutes on a 2-core machine with a fast connection, once"
+	$(BIN)/pip install --progress-bar off torch==2.13.0  # the CPU wheel first, so that stable-baselines3 never pulls a CUDA build
 	$(BIN)/pip install --progress-bar off -e ".[test]"
 	@touch $@ $(CORE_STAMP)
 
