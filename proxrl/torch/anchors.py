@@ -117,8 +117,13 @@ def ema_statistic(decay: float) -> Anchor:
         n = int(state.count)
         if n == 0:
             return tree_map(torch.Tensor.detach, current)
-        # the debiasing factor in float32, as the JAX core computes it
-        scale = 1.0 - torch.tensor(decay, dtype=torch.float32) ** torch.tensor(float(n), dtype=torch.float32)
-        return tree_map(lambda m: (m / scale.to(m.device)).detach(), state.mean)
+
+        def debias(m: torch.Tensor) -> torch.Tensor:
+            # the debiasing factor in the statistic's own dtype, as the JAX core computes it
+            dtype = m.dtype if m.is_floating_point() else torch.float32
+            scale = 1.0 - torch.tensor(decay, dtype=dtype) ** torch.tensor(float(n), dtype=dtype)
+            return (m / scale.to(m.device)).detach()
+
+        return tree_map(debias, state.mean)
 
     return Anchor(init, update, statistic, "ema_statistic", tracks_params=False)

@@ -14,9 +14,10 @@ optimizer (exactly rho for SGD), so nothing about the optimizer's internals is r
 state (Adam's moments) is what its step on the plain gradient made it, as in the JAX core.
 
 **Solver** (:func:`proximal_map`): from theta_0 = theta_t (+ noise), theta <- theta - a G(theta) with
-the residual G(theta) = (theta - z) + P grad penalty(theta), never taking a step whose residual grows,
-until the change is below ``tol`` or ``max_steps`` is reached. If a step's residual grew (or was not
-finite), L-BFGS (``torch.optim.LBFGS``, strong-Wolfe line search) minimises V in the scaled
+the residual G(theta) = (theta - z) + P grad penalty(theta), never taking a step whose residual more
+than doubles above the dtype's rounding floor (or is not finite), until the change is below ``tol`` or
+``max_steps`` is reached. If a step was refused, or the phase ended with more residual than it began
+with, L-BFGS (``torch.optim.LBFGS``, strong-Wolfe line search) minimises V in the scaled
 coordinates u = (theta - z) / sqrt(P) for at most ``fallback_steps`` iterations.
 :class:`ExactInfo` reports what happened.
 """
@@ -96,18 +97,23 @@ def proximal_map(
 
     theta = [t.detach().clone() for t in theta0]
     G = residual(theta)
-    r = float(_norm(G))
+    r = r0 = float(_norm(G))
+    # residuals below this are rounding noise of the dtype, not growth (the JAX core's rule)
+    floor = 16 * torch.finfo(theta[0].dtype).eps * (float(_norm(theta)) + float(_norm(z)))
     steps, change, grew = 0, math.inf, False
     while steps < max_steps and change > tol and not grew:
         new = [t - step_size * g for t, g in zip(theta, G, strict=True)]
         change = float(_norm([n - t for n, t in zip(new, theta, strict=True)]))
         G_new = residual(new)
         r_new = float(_norm(G_new))
-        ok = math.isfinite(r_new) and (r_new <= r or step_size * r_new <= tol)
+        ok = math.isfinite(r_new) and (r_new <= 2 * r or r_new <= floor)
         if ok:
             theta, G, r = new, G_new, r_new
         steps += 1
         grew = not ok
+    grew = grew or (r > r0 and r > floor)  # a slow divergence ends above where it started
+    if r > r0:  # restart from the better of the start and the last iterate
+        theta, r = [t.detach().clone() for t in theta0], r0
     if grew and fallback_steps > 0:  # L-BFGS on V(u) = 1/2 ||u||^2 + penalty(z + sqrt(P) u); 0 steps: none
         root = [torch.sqrt(p) for p in precond]
         u = [
