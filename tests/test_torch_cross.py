@@ -161,10 +161,20 @@ def test_penalty_and_gradient_match_jax(stat, dist, anchor, kind):
     assert gerr <= 1e-11, gerr
 
 
+def _built_in(registry, module):
+    """The entries of ``registry`` that ``module`` defines (other tests may register their own)."""
+    return {n for n, e in registry.items() if e.fn.__module__ == module}
+
+
 def test_registries_match():
-    assert set(pxt.statistics.REGISTRY) == set(px.statistics.REGISTRY)
-    assert set(pxt.distances.REGISTRY) == set(px.distances.REGISTRY)
-    for n, s in px.statistics.REGISTRY.items():
+    assert _built_in(pxt.statistics.REGISTRY, "proxrl.torch.statistics") == _built_in(
+        px.statistics.REGISTRY, "proxrl.proximity.statistics"
+    )
+    assert _built_in(pxt.distances.REGISTRY, "proxrl.torch.distances") == _built_in(
+        px.distances.REGISTRY, "proxrl.proximity.distances"
+    )
+    for n in _built_in(px.statistics.REGISTRY, "proxrl.proximity.statistics"):
+        s = px.statistics.REGISTRY[n]
         t = pxt.statistics.REGISTRY[n]
         assert (t.kind, t.per_state, t.needs_gaussian) == (s.kind, s.per_state, s.needs_gaussian)
 
