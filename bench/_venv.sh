@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Sourced by bench/setup_sb3.sh and bench/setup_sbx.sh: one function that makes a peer's venv.
+#
+#   peer_venv NAME CHECK PACKAGE...
+#
+# creates bench/NAME (idempotent: returns at once when its python already runs CHECK), installs the
+# pinned CPU wheel of torch FIRST (an unpinned torch pulled in by stable-baselines3 would resolve to a
+# multi-GB CUDA build), then PACKAGE..., then prints the versions of what CHECK imports.
+peer_venv() {
+    local name="$1" check="$2"
+    shift 2
+    local here venv python versions
+    here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+    venv="$here/$name"
+    python="${PYTHON:-python3}"
+    # "import a, b as c" -> the modules a and b, each with its __version__
+    versions="import importlib; print(' '.join(m + ' ' + getattr(importlib.import_module(m), '__version__', '?') for m in '${check#import }'.replace(' ', '').split(',')))"
+    if [[ -x "$venv/bin/python" ]] && "$venv/bin/python" -c "$check" 2>/dev/null; then
+        echo "bench/$name already set up: $("$venv/bin/python" -c "$versions")"
+        return 0
+    fi
+    if [[ ! -x "$venv/bin/python" ]]; then
+        "$python" -m venv "$venv"
+    fi
+    "$venv/bin/pip" install --quiet --upgrade pip
+    "$venv/bin/pip" install torch==2.13.0
+    "$venv/bin/pip" install "$@"
+    "$venv/bin/python" -c "$versions"
+}
