@@ -28,6 +28,8 @@ import flax.serialization as fser
 import jax
 import numpy as np
 
+from proxrl.errors import ProxrlError
+
 __all__ = [
     "CheckpointError",
     "CheckpointSchedule",
@@ -49,7 +51,7 @@ _HEADER = len(MAGIC) + 8 + 32
 _NAME = re.compile(r"^ckpt_(\d{8})\.msgpack$")
 
 
-class CheckpointError(ValueError):
+class CheckpointError(ProxrlError, ValueError):
     """A checkpoint file is missing, truncated, corrupted, foreign or incompatible.
 
     ``kind`` says which: ``"missing"``, ``"empty"``, ``"truncated"``, ``"corrupted"``, ``"foreign"``

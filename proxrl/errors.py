@@ -1,14 +1,22 @@
-"""The configuration error every part of proxrl raises (a leaf module: it imports nothing of proxrl)."""
+"""proxrl's own error types: the base class the command line turns into one line, and the configuration
+error every part of proxrl raises (a leaf module: it imports nothing of proxrl)."""
 
 from __future__ import annotations
 
 import difflib
 from typing import Any
 
-__all__ = ["ConfigError", "closest"]
+__all__ = ["ConfigError", "ProxrlError", "closest"]
 
 
-class ConfigError(ValueError):
+class ProxrlError(Exception):
+    """Base of the errors proxrl raises about its input (config, checkpoints, environments, the model).
+
+    Their messages say what is wrong and what to do; ``proxrl`` prints them as one line,
+    ``proxrl: error: <message>``, with exit status 2 (``--debug`` or ``PROXRL_DEBUG=1``: the traceback)."""
+
+
+class ConfigError(ProxrlError, ValueError):
     """A configuration value is invalid. The message names the field, the value and what is allowed."""
 
     def __init__(self, field_name: str, value: Any, allowed: str) -> None:

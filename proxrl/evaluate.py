@@ -15,6 +15,7 @@ import numpy as np
 from proxrl._jax_setup import configure_jax
 from proxrl.config import ConfigError, TrainConfig
 from proxrl.envs import Normalizer
+from proxrl.errors import ProxrlError
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
 from proxrl.policy import Policy
@@ -23,7 +24,7 @@ from proxrl.train import load_run
 __all__ = ["evaluate", "run_episodes", "RenderUnavailable"]
 
 
-class RenderUnavailable(RuntimeError):
+class RenderUnavailable(ProxrlError, RuntimeError):
     """Rendering (for --video) is not available on this machine."""
 
 

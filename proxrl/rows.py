@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import math
 
+from proxrl.errors import ProxrlError
+
 __all__ = ["ModelError", "check_update", "iteration_row"]
 
 
-class ModelError(FloatingPointError):
+class ModelError(ProxrlError, FloatingPointError):
     """The model produced a non-finite action, loss or gradient."""
 
 
