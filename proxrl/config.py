@@ -8,8 +8,10 @@ message names the field, the value and what is allowed.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
+import typing
 import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -27,8 +29,25 @@ __all__ = [
     "PolicyConfig",
     "PPOConfig",
     "TrainConfig",
+    "check_constraint_fields",
+    "check_int32_counts",
+    "check_memory",
+    "check_numbers",
     "closest",
+    "likely_causes",
+    "machine_memory",
+    "memory_estimate",
+    "validate",
 ]
+
+INT32_MAX = 2**31 - 1
+"""The largest integer setting: JAX computes with int32 (array sizes, scan lengths, optax's step count)."""
+INT64_MAX = 2**63 - 1
+"""The largest ``total_steps`` (a Python count of env steps; its gradient steps must still fit int32)."""
+FLOAT32_MAX = 3.4028234663852886e38
+"""The largest float32: float settings beyond it are refused (most are used as float32 on the device)."""
+WIDE_INTS = ("total_steps",)
+"""Integer fields whose bound is :data:`INT64_MAX` instead of :data:`INT32_MAX`."""
 
 
 @dataclass
@@ -36,11 +55,13 @@ class PolicyConfig:
     """Actor and critic networks."""
 
     hidden_sizes: tuple[int, ...] = (64, 64)
-    """Hidden layer widths of both the actor and the critic MLP."""
+    """Hidden layer widths of both the actor and the critic MLP (each >= 1; the networks, the batch's
+    activations and the rollout must fit the machine's memory, estimated before anything is compiled)."""
     activation: Literal["tanh", "relu"] = "tanh"
     """Hidden activation."""
     log_std_init: float = 0.0
-    """Initial log standard deviation of the Gaussian policy."""
+    """Initial log standard deviation of the Gaussian policy, in [-20, 20] (std 2e-9 to 5e8 of the
+    action's units; the action space is a bounded Box)."""
     state_dependent_std: bool = False
     """If true the log-std is a head of the actor MLP; otherwise a state-independent parameter."""
     network: str = "mlp"
@@ -53,27 +74,28 @@ class OnPolicyConfig:
     """What every on-policy algorithm of proxrl reads: rollout, returns, loss weights, optimizer."""
 
     learning_rate: float = 3e-4
-    """Adam (or SGD) step size."""
+    """Adam (or SGD) step size, > 0 (a float32)."""
     anneal_lr: bool = True
     """Anneal the learning rate linearly to 0 over training."""
     num_steps: int = 256
-    """Steps per environment per rollout; batch = num_envs * num_steps."""
+    """Steps per environment per rollout, >= 1; batch = num_envs * num_steps."""
     gamma: float = 0.99
-    """Discount factor."""
+    """Discount factor, in [0, 1]."""
     gae_lambda: float = 0.95
-    """GAE lambda."""
+    """GAE lambda, in [0, 1]."""
     vf_coef: float = 0.5
-    """Value loss coefficient."""
+    """Value loss coefficient, >= 0 (a float32)."""
     ent_coef: float = 0.0
-    """Entropy bonus coefficient (0 in the paper's PPO; the bonus is a baseline the paper compares against)."""
+    """Entropy bonus coefficient, any float32 (negative: an entropy penalty; 0 in the paper's PPO; the bonus
+    is a baseline the paper compares against)."""
     max_grad_norm: float = 0.5
-    """Global gradient-norm clip."""
+    """Global gradient-norm clip, > 0 (a float32; a huge value clips nothing)."""
     norm_adv: bool = True
     """Normalise advantages per minibatch."""
     optimizer: Literal["adam", "sgd", "rmsprop"] = "adam"
     """Optimizer (rmsprop: decay 0.99, as A2C). SGD makes the exact update reduce to eq. (2) of the paper."""
     adam_eps: float = 1e-5
-    """Adam epsilon."""
+    """Adam (and RMSprop) epsilon, in (0, 1] (above 1 it no longer guards a division, it rescales the step)."""
 
     def passes(self) -> tuple[int, int]:
         """(epochs, minibatches) per rollout: one full-batch step unless an algorithm says otherwise."""
@@ -89,11 +111,13 @@ class PPOConfig(OnPolicyConfig):
     """PPO's hyperparameters (``--ppo.*``; defaults: openai/baselines PPO for MuJoCo)."""
 
     num_epochs: int = 10
-    """Passes over each rollout batch."""
+    """Passes over each rollout batch, >= 1 (all of training's num_epochs * num_minibatches gradient steps
+    must fit an int32: optax counts them)."""
     num_minibatches: int = 32
-    """Minibatches per epoch; must divide the batch."""
+    """Minibatches per epoch, >= 1; must divide the batch."""
     clip_coef: float = 0.2
-    """PPO surrogate clipping epsilon."""
+    """PPO surrogate clipping epsilon, in (0, 1] (the ratio is clipped to [1 - eps, 1 + eps]; also the value
+    clip with clip_vloss)."""
     clip_vloss: bool = True
     """Clip the value loss around the old values (baselines does)."""
 
@@ -112,7 +136,7 @@ class PPOConfig(OnPolicyConfig):
             )
         if batch_size // self.num_minibatches < 2:
             raise ConfigError(f"{name}.num_minibatches", self.num_minibatches, "minibatches need at least 2 samples")
-        _positive(f"{name}.clip_coef", self.clip_coef)
+        _in_range(f"{name}.clip_coef", self.clip_coef, 0.0, 1.0, lo_open=True)
 
 
 @dataclass
@@ -141,15 +165,15 @@ class ExactConfig:
     """Inner loop of the exact update (Algorithm 1)."""
 
     noise: float = 0.0
-    """Std of the Gaussian noise added to theta_t before the inner loop (Algorithm 1's 'Noise')."""
+    """Std of the Gaussian noise added to theta_t before the inner loop (Algorithm 1's 'Noise'), >= 0."""
     max_steps: int = 20
-    """Cap on inner-loop iterations."""
+    """Cap on inner-loop iterations, >= 1."""
     tol: float = 1e-7
-    """Stop when the global L2 norm of the inner-loop change is below this."""
+    """Stop when the global L2 norm of the inner-loop change is below this, > 0."""
     step_size: float = 1.0
-    """Inner-loop step (in the optimizer's preconditioned metric); 1.0 is a fixed-point iteration."""
+    """Inner-loop step (in the optimizer's preconditioned metric), in [1e-6, 1]; 1.0 is a fixed-point iteration."""
     fallback_steps: int = 100
-    """Cap on the L-BFGS steps that take over when a fixed-point step's residual grows (0: none)."""
+    """Cap on the L-BFGS steps that take over when a fixed-point step's residual grows, >= 0 (0: none)."""
 
 
 ANCHORS = ("ema", "previous", "ema_statistic")
@@ -172,17 +196,17 @@ class ConstraintConfig:
     anchor_every: Literal["step", "iteration"] = "step"
     """Update the anchor after every gradient step or once per rollout iteration."""
     k: float = 0.01
-    """Magnitude k of the proximity constraint (paper: 0.01)."""
+    """Magnitude k of the proximity constraint, >= 0 (paper: 0.01)."""
     magnitude: str = "constant"
     """Schedule of k: constant | exponential | linear | adaptive."""
     k_decay: float = 0.999
-    """Per-iteration factor of the exponential schedule."""
+    """Per-iteration factor of the exponential schedule, in [0, 1]."""
     k_final: float = 0.0
-    """Final k of the linear schedule (reached at the end of training)."""
+    """Final k of the linear schedule (reached at the end of training), >= 0."""
     target: float = 0.01
-    """Target distance of the adaptive schedule (k doubles above 1.5x target, halves below target/1.5)."""
+    """Target distance of the adaptive schedule, > 0 (k doubles above 1.5x target, halves below target/1.5)."""
     huber_delta: float = 1.0
-    """Delta of the Huber distance."""
+    """Delta of the Huber distance, > 0."""
 
 
 @dataclass
@@ -202,15 +226,15 @@ class TrainConfig:
     """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. PPO reads
     --ppo.*, A2C (one full-batch step per rollout) --a2c.*."""
     seed: int = 0
-    """Random seed (network init, sampling, env resets)."""
+    """Random seed (network init, sampling, env resets), in [0, 2**31)."""
     num_seeds: int = 1
-    """Train seeds seed, seed+1, ..., seed+num_seeds-1 together in one process: one vmapped update and one
+    """Train seeds seed, seed+1, ..., seed+num_seeds-1 (>= 1) together in one process: one vmapped update and one
     policy call per vector step for all of them, num_seeds * num_envs envs; each seed writes its own run
     directory run_dir/seed<s> (and run_dir/group.json describes the group)."""
     total_steps: int = 1_000_000
-    """Total environment steps."""
+    """Total environment steps, at least one batch (below 2**63; training's gradient steps must fit an int32)."""
     num_envs: int = 8
-    """Number of vectorised environments."""
+    """Number of vectorised environments, >= 1."""
     env_backend: Literal["gymnasium", "gymnasium-sync", "envpool", "jax"] = "gymnasium"
     """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5, HalfCheetah-v5 and
     Ant-v5 stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), else in
@@ -219,7 +243,7 @@ class TrainConfig:
     on the device (CPU or GPU), the env's JAX port (Hopper-v5 on MuJoCo MJX, pip install 'proxrl[mjx]'),
     rollout and update in compiled calls of device_iterations iterations (docs/gpu.md)."""
     device_iterations: int = 1
-    """With env_backend jax: iterations (rollout + update) per compiled call (a lax.scan); checkpoints
+    """With env_backend jax: iterations (rollout + update) per compiled call (a lax.scan), >= 1; checkpoints
     and Ctrl-C take effect at the end of a call."""
     env_processes: int | Literal["auto"] = "auto"
     """Processes that step the envs, this one included (proxrl.env_workers: the envs are cut into this
@@ -250,16 +274,16 @@ class TrainConfig:
     normalize_reward: bool = True
     """Scale rewards by the running std of the discounted return."""
     clip_obs: float = 10.0
-    """Clip normalised observations to [-clip_obs, clip_obs]."""
+    """Clip normalised observations to [-clip_obs, clip_obs], > 0 (a float32)."""
     clip_reward: float = 10.0
-    """Clip scaled rewards to [-clip_reward, clip_reward]."""
+    """Clip scaled rewards to [-clip_reward, clip_reward], > 0 (a float32)."""
     checkpoint_every: int = 50
-    """Write a checkpoint every N iterations (and at the end, and on SIGINT/SIGTERM); 0: not by count."""
+    """Write a checkpoint every N iterations (and at the end, and on SIGINT/SIGTERM), >= 0; 0: not by count."""
     checkpoint_seconds: float = 120.0
     """Also write a checkpoint whenever this many seconds of wall time have passed since the last one, so
-    that a killed run loses at most that much work however long its iterations; 0: not by time."""
+    that a killed run loses at most that much work however long its iterations, >= 0; 0: not by time."""
     keep_checkpoints: int = 3
-    """Number of most recent checkpoints kept."""
+    """Number of most recent checkpoints kept, >= 1."""
     nonfinite: Literal["stop", "skip"] = "stop"
     """A non-finite loss or gradient: stop (ModelError; the last checkpoint is the last good state) or
     skip that update and count it (losses/nonfinite is the fraction skipped)."""
@@ -297,6 +321,65 @@ class TrainConfig:
         return (self.proximity, *self.extra_constraints)
 
 
+@functools.cache
+def _field_types(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _number_kind(hint: Any) -> type | None:
+    """``int``, ``float`` or ``bool`` for a field of that type (also ``int | Literal[...]`` and
+    ``tuple[int, ...]``, whose elements are checked), else None."""
+    if hint in (int, float, bool):
+        return hint
+    args = typing.get_args(hint)
+    if typing.get_origin(hint) is tuple and args and args[0] in (int, float):
+        return args[0]
+    return int if int in args else None
+
+
+def _check_number(name: str, value: Any, kind: type) -> None:
+    """ConfigError unless ``value`` is a ``kind`` that JAX holds: an int within int32 (int64 for
+    :data:`WIDE_INTS`), a float finite within float32, a bool a bool."""
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(name, value, "must be true or false")
+    elif kind is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(name, value, "must be an integer")
+        top, what = (INT64_MAX, "int64") if name in WIDE_INTS else (INT32_MAX, "JAX's int32")
+        if not -top - 1 <= value <= top:
+            raise ConfigError(name, value, f"must be an integer in [{-top - 1:,}, {top:,}] ({what})")
+    elif isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(name, value, "must be a number")
+    elif not -FLOAT32_MAX <= value <= FLOAT32_MAX:  # also False for NaN
+        raise ConfigError(name, value, f"must be a finite number of at most {FLOAT32_MAX:.4g} in magnitude (float32)")
+
+
+def check_numbers(obj: Any, prefix: str = "") -> None:
+    """Check the type and size of every numeric and boolean field of the config dataclass ``obj`` and of
+    the sections it holds, used by the run or not (:func:`_check_number`); each field's own range is
+    checked by :func:`validate`."""
+    for f in dataclasses.fields(obj):
+        name, value, hint = prefix + f.name, getattr(obj, f.name), _field_types(type(obj))[f.name]
+        if dataclasses.is_dataclass(value):
+            check_numbers(value, f"{name}.")
+            continue
+        if isinstance(value, tuple) and value and all(dataclasses.is_dataclass(v) for v in value):
+            for i, v in enumerate(value):
+                check_numbers(v, f"{name}[{i}].")
+            continue
+        kind = _number_kind(hint)
+        if kind is None:
+            continue
+        if typing.get_origin(hint) is tuple:
+            if not isinstance(value, (tuple, list)):
+                raise ConfigError(name, value, f"must be a tuple of {kind.__name__}s")
+            for v in value:
+                _check_number(name, v, kind)
+        elif hint is kind or (isinstance(value, int) and not isinstance(value, bool)):
+            _check_number(name, value, kind)  # of a union (env_processes) only the int's size: the rest is its own
+
+
 def _positive(name: str, value: float, integer: bool = False) -> None:
     if integer:
         if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
@@ -306,11 +389,11 @@ def _positive(name: str, value: float, integer: bool = False) -> None:
         raise ConfigError(name, value, "must be a finite number > 0")
 
 
-def _in_range(name: str, value: float, lo: float, hi: float, hi_open: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and math.isfinite(value) and lo <= value
-    ok = ok and (value < hi if hi_open else value <= hi)
+def _in_range(name: str, value: float, lo: float, hi: float, lo_open: bool = False, hi_open: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (lo < value if lo_open else lo <= value) and (value < hi if hi_open else value <= hi)
     if not ok:
-        raise ConfigError(name, value, f"must be in [{lo}, {hi}{')' if hi_open else ']'}")
+        raise ConfigError(name, value, f"must be in {'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}")
 
 
 def _choice(name: str, value: str, options: tuple[str, ...] | list[str]) -> None:
@@ -319,8 +402,23 @@ def _choice(name: str, value: str, options: tuple[str, ...] | list[str]) -> None
 
 
 def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: str = "fast") -> None:
-    """Check one constraint's fields (``update``: the run's); combinations needing the policy are checked
-    when the learner is built (:func:`proxrl.learner.build_constraints`)."""
+    """Check one active constraint's fields (:func:`check_constraint_fields`) and warn when, with
+    ``update`` (the run's), it has no effect; combinations needing the policy are checked when the
+    learner is built (:func:`proxrl.learner.build_constraints`)."""
+    check_constraint_fields(c, prefix)
+    follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
+    if follows_params and update == "fast" and c.anchor_every == "step" and c.k > 0:
+        warnings.warn(
+            f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
+            f"(anchor={c.anchor!r}, decay={c.decay}, anchor_every='step') makes the penalty's gradient zero: "
+            "the constraint has no effect. Use anchor_every='iteration', an EMA decay > 0, or update='exact'.",
+            stacklevel=3,
+        )
+
+
+def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> None:
+    """ConfigError for a field of the constraint ``c`` (named ``prefix``) outside its range, or a
+    statistic, distance and anchor that do not go together; checked for plain PPO / A2C too."""
     from proxrl.proximity import distances, statistics
 
     _choice(f"{prefix}.statistic", c.statistic, sorted(statistics.REGISTRY))
@@ -334,14 +432,6 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: 
     _in_range(f"{prefix}.k_final", c.k_final, 0.0, math.inf, hi_open=True)
     _positive(f"{prefix}.target", c.target)
     _positive(f"{prefix}.huber_delta", c.huber_delta)
-    follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
-    if follows_params and update == "fast" and c.anchor_every == "step" and c.k > 0:
-        warnings.warn(
-            f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
-            f"(anchor={c.anchor!r}, decay={c.decay}, anchor_every='step') makes the penalty's gradient zero: "
-            "the constraint has no effect. Use anchor_every='iteration', an EMA decay > 0, or update='exact'.",
-            stacklevel=3,
-        )
     stat = statistics.REGISTRY[c.statistic]
     dist = distances.REGISTRY[c.distance]
     if dist.needs_distribution and stat.kind != "distribution":
@@ -402,13 +492,18 @@ def _check_env_processes(cfg: TrainConfig) -> None:
 def validate(cfg: TrainConfig) -> None:
     """Validate a :class:`TrainConfig`; raise :class:`ConfigError` on the first bad field.
 
-    Imports the modules of ``cfg.imports`` first (they may register the statistics, distances or envs
-    that the config names)."""
+    Every field is checked, also those of the sections the run does not use (the proximity constraint of
+    plain PPO, A2C's settings of a PPO run), and nothing is built or compiled: the modules of
+    ``cfg.imports`` are imported first (they may register the statistics, distances or envs that the
+    config names), a Gymnasium env id is looked up in Gymnasium's registry (importing the module of a
+    ``module:Id``), and the sizes are checked against int32 and the machine's memory
+    (:func:`memory_estimate`)."""
     if isinstance(cfg.imports, str) or not all(isinstance(m, str) and m for m in cfg.imports):
         raise ConfigError("imports", cfg.imports, "must be a tuple of module names")
     import_modules(cfg.imports)
     if not isinstance(cfg.env, str) or not cfg.env:
         raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
+    check_numbers(cfg)
     if not isinstance(cfg.env_kwargs, dict) or not all(isinstance(k, str) for k in cfg.env_kwargs):
         raise ConfigError("env_kwargs", cfg.env_kwargs, "must be a dict of keyword arguments (str keys)")
     if cfg.env_kwargs and cfg.env_backend == "envpool":
@@ -433,8 +528,7 @@ def validate(cfg: TrainConfig) -> None:
         _positive("policy.hidden_sizes", w, integer=True)
     _choice("policy.activation", cfg.policy.activation, ("tanh", "relu"))
     _choice("policy.network", cfg.policy.network, ["mlp", *sorted(NETWORKS)])
-    if not math.isfinite(cfg.policy.log_std_init):
-        raise ConfigError("policy.log_std_init", cfg.policy.log_std_init, "must be finite")
+    _in_range("policy.log_std_init", cfg.policy.log_std_init, -20.0, 20.0)
     _positive("clip_obs", cfg.clip_obs)
     _positive("clip_reward", cfg.clip_reward)
     if not isinstance(cfg.checkpoint_every, int) or cfg.checkpoint_every < 0:
@@ -450,8 +544,122 @@ def validate(cfg: TrainConfig) -> None:
     _choice("nonfinite", cfg.nonfinite, ("stop", "skip"))
     _choice("update", cfg.update, UPDATES)
     _check_exact(cfg.exact)
-    for i, c in enumerate(cfg.constraints()):
-        validate_constraint(c, "proximity" if i == 0 else f"extra_constraints[{i - 1}]", cfg.update)
+    active = bool(cfg.constraints())
+    for i, c in enumerate((cfg.proximity, *cfg.extra_constraints)):
+        prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
+        if active:
+            validate_constraint(c, prefix, cfg.update)
+        else:
+            check_constraint_fields(c, prefix)
+    check_int32_counts(cfg)
+    check_memory(cfg)
+    if cfg.env_backend in ("gymnasium", "gymnasium-sync"):  # last: it may import the module of a module:Id
+        from proxrl.envs import check_env_id
+
+        check_env_id(cfg.env)
+
+
+def check_int32_counts(cfg: TrainConfig) -> None:
+    """ConfigError when a count of the jitted update overflows an int32: the samples of a rollout (all
+    seeds) or training's gradient steps (optax counts them, and the learning rate is annealed by the count)."""
+    name = base_algorithm(cfg.algo)
+    samples = cfg.batch_size * cfg.num_seeds
+    if samples > INT32_MAX:
+        raise ConfigError(
+            f"{name}.num_steps",
+            cfg.onpolicy.num_steps,
+            f"num_seeds * num_envs * num_steps = {samples:,} samples per rollout must fit an int32 ({INT32_MAX:,})",
+        )
+    epochs, minibatches = cfg.schedule
+    steps = cfg.num_iterations * epochs * minibatches
+    if steps > INT32_MAX:
+        field_name = f"{name}.num_epochs" if epochs * minibatches > INT32_MAX else "total_steps"
+        raise ConfigError(
+            field_name,
+            _get(cfg, field_name),
+            f"training would make {cfg.num_iterations:,} iterations x {epochs:,} epochs x {minibatches:,} "
+            f"minibatches = {steps:,} gradient steps; optax counts them in an int32 (at most {INT32_MAX:,})",
+        )
+
+
+def _get(cfg: Any, path: str) -> Any:
+    """The value of a dotted field path (``"ppo.learning_rate"``) of a config."""
+    return functools.reduce(getattr, path.split("."), cfg)
+
+
+def memory_estimate(cfg: TrainConfig) -> dict[str, tuple[str, int]]:
+    """A lower bound of the memory the run needs, in bytes, per part: ``{part: (the field that sizes it,
+    bytes)}``, for the MLP networks (``policy.network`` 'mlp'), in float32, with observations and actions of
+    one dimension (the env is not built yet), all seeds together:
+
+    - parameters: the actor's and the critic's weights and biases, their gradients, Adam's two moments
+      and one anchor copy per active constraint;
+    - activations: the widest hidden layer over the whole batch (the values of the rollout, computed
+      in one call) plus every hidden layer of a minibatch, kept for the backward pass, of both networks;
+    - rollout buffers: observations, final observations, actions, rewards, dones and truncations."""
+    widths = list(cfg.policy.hidden_sizes)
+    per_network = sum((a + 1) * b for a, b in zip([1, *widths], [*widths, 1], strict=True))
+    params = 2 * per_network * cfg.num_seeds * (4 + len(cfg.constraints()))
+    batch, mb = cfg.batch_size * cfg.num_seeds, cfg.minibatch_size * cfg.num_seeds
+    activations = batch * max(widths) + 2 * 2 * mb * sum(widths)
+    return {
+        "parameters": ("policy.hidden_sizes", 4 * params),
+        "activations": ("policy.hidden_sizes", 4 * activations),
+        "rollout buffers": (f"{base_algorithm(cfg.algo)}.num_steps", 4 * 6 * batch),
+    }
+
+
+def machine_memory() -> int | None:
+    """This machine's physical memory in bytes (``os.sysconf``), or None where the system does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _gb(n: int) -> str:
+    return f"{n / 1e9:,.1f} GB"
+
+
+def check_memory(cfg: TrainConfig) -> None:
+    """ConfigError, naming the field of the largest part and giving the estimate, when
+    :func:`memory_estimate` exceeds :func:`machine_memory` (an MLP run only: a registered network's size
+    is its own)."""
+    total_memory = machine_memory()
+    if cfg.policy.network != "mlp" or total_memory is None:
+        return
+    parts = memory_estimate(cfg)
+    need = sum(b for _, b in parts.values())
+    if need <= total_memory:
+        return
+    field_name = max(parts.values(), key=lambda p: p[1])[0]
+    detail = ", ".join(f"{part} {_gb(b)}" for part, (_, b) in parts.items())
+    raise ConfigError(
+        field_name,
+        _get(cfg, field_name),
+        f"the run needs at least {_gb(need)} of memory ({detail}; estimated before compiling) but this "
+        f"machine has {_gb(total_memory)}: use smaller hidden_sizes, num_envs or num_steps",
+    )
+
+
+USUAL_LIMITS = {"learning_rate": 0.1, "vf_coef": 10.0, "ent_coef": 1.0}
+"""Magnitudes of the algorithm's settings above which a non-finite loss is the likely outcome
+(:func:`likely_causes`); ``policy.log_std_init`` above 5 and an active ``proximity.k`` above 100 too."""
+
+
+def _far(cfg: TrainConfig, path: str, limit: float) -> bool:
+    return abs(_get(cfg, path)) > limit
+
+
+def likely_causes(cfg: TrainConfig) -> str:
+    """``"; likely cause: ppo.learning_rate=1e+30 (usually at most 0.1 in magnitude)"`` for the settings of ``cfg`` far
+    outside their usual range (:data:`USUAL_LIMITS`), else ``""``: appended to a :class:`ModelError`."""
+    name = base_algorithm(cfg.algo)
+    limits = {f"{name}.{k}": v for k, v in USUAL_LIMITS.items()} | {"policy.log_std_init": 5.0}
+    if cfg.constraints():
+        limits["proximity.k"] = 100.0
+    far = [f"{f}={_get(cfg, f):g} (usually at most {v:g} in magnitude)" for f, v in limits.items() if _far(cfg, f, v)]
+    return f"; likely cause: {', '.join(far)}" if far else ""
 
 
 def _check_exact(e: ExactConfig) -> None:
@@ -492,7 +700,7 @@ def _check_algorithm_settings(cfg: TrainConfig) -> None:
         raise ConfigError(f"{name}.ent_coef", p.ent_coef, "must be finite")
     _positive(f"{name}.max_grad_norm", p.max_grad_norm)
     _choice(f"{name}.optimizer", p.optimizer, ("adam", "sgd", "rmsprop"))
-    _positive(f"{name}.adam_eps", p.adam_eps)
+    _in_range(f"{name}.adam_eps", p.adam_eps, 0.0, 1.0, lo_open=True)
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:

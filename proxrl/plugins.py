@@ -19,7 +19,16 @@ import tyro
 
 from proxrl.errors import ConfigError
 
-__all__ = ["NETWORKS", "EnvKwargs", "Imports", "env_module", "import_modules", "parse_env_kwargs", "register_network"]
+__all__ = [
+    "NETWORKS",
+    "EnvKwargs",
+    "Imports",
+    "env_module",
+    "import_modules",
+    "import_problem",
+    "parse_env_kwargs",
+    "register_network",
+]
 
 
 def parse_env_kwargs(pairs: Iterable[str]) -> dict[str, Any]:
@@ -69,16 +78,26 @@ def import_modules(names: Iterable[str], field: str = "imports") -> None:
     """Import each module (the current directory is on the path, as for ``python -m``).
 
     Raises :class:`proxrl.config.ConfigError` naming the module when it cannot be imported."""
+    for name in names:
+        problem = import_problem(name)
+        if problem is not None:
+            raise ConfigError(field, name, f"must be an importable Python module; it {problem}")
+
+
+def import_problem(name: str) -> str | None:
+    """Import the module ``name``; None when that worked, else why not: ``"could not be imported
+    (ModuleNotFoundError: ...)"`` or ``"raised ValueError while being imported: ..."``. The current
+    directory is on the path, as for ``python -m``."""
     cwd = str(Path.cwd())
     if cwd not in sys.path and "" not in sys.path:
         sys.path.insert(0, cwd)
-    for name in names:
-        try:
-            importlib.import_module(name)
-        except ImportError as e:
-            raise ConfigError(field, name, f"must be an importable Python module ({type(e).__name__}: {e})") from None
-        except Exception as e:  # noqa: BLE001 - the user's module failed while importing
-            raise ConfigError(field, name, f"raised {type(e).__name__} while being imported: {e}") from None
+    try:
+        importlib.import_module(name)
+    except ImportError as e:
+        return f"could not be imported ({type(e).__name__}: {e})"
+    except Exception as e:  # noqa: BLE001 - the user's module failed while importing
+        return f"raised {type(e).__name__} while being imported: {e}"
+    return None
 
 
 NetworkFactory = Callable[[Any, Any, Any], Any]

@@ -53,8 +53,15 @@ def test_bad_values_name_field_value_and_allowed(cfg, field, fragment):
     assert msg.startswith(f"{field}=") and "\n" not in msg
 
 
-def test_plain_ppo_ignores_the_proximity_fields():
-    validate(_cfg(algo="ppo", proximity=ConstraintConfig(decay=5.0)))
+def test_plain_ppo_still_validates_the_unused_proximity_fields():
+    """Every setting is checked, used or not: a typo in an unused section is an error, not a silent no-op."""
+    with pytest.raises(ConfigError, match=r"\[0.0, 1.0\)") as e:
+        validate(_cfg(algo="ppo", proximity=ConstraintConfig(decay=5.0)))
+    assert e.value.field == "proximity.decay"
+    with pytest.raises(ConfigError, match="must be one of") as e:
+        validate(_cfg(algo="ppo", proximity=ConstraintConfig(statistic="bogus")))
+    assert e.value.field == "proximity.statistic"
+    validate(_cfg(algo="ppo", proximity=ConstraintConfig(k=0.5)))  # in range: accepted (and unused)
 
 
 def test_unknown_env_suggests_the_closest_id():
