@@ -16,10 +16,12 @@ of the run carries the same id in its metadata. Resume:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
 import json
+import os
 import uuid
 import warnings
 from pathlib import Path
@@ -49,6 +51,7 @@ __all__ = [
     "describe_run_dir",
     "GROUP_FILE",
     "check_spaces_match",
+    "check_creatable",
     "check_run_dir",
     "holds_run",
     "resume_checkpoints",
@@ -276,16 +279,49 @@ def seed_configs(cfg: TrainConfig) -> list[TrainConfig]:
 
 
 def check_run_dir(cfg: TrainConfig, resume: bool) -> None:
-    """ConfigError unless ``cfg.run_dir`` fits: resume needs one; a new run needs one that holds no run."""
+    """ConfigError unless ``cfg.run_dir`` fits: resume needs one; a new run needs one that can be created
+    (:func:`check_creatable`) and holds no run."""
     run_dir = Path(cfg.run_dir) if cfg.run_dir else None
     if resume and run_dir is None:
         raise ConfigError("run_dir", None, "resume needs the run directory of the run to continue")
-    if not resume and run_dir is not None and holds_run(run_dir):
+    if resume or run_dir is None:
+        return
+    check_creatable(run_dir)
+    if holds_run(run_dir):
         raise ConfigError(
             "run_dir",
             str(run_dir),
             "already holds a run; continue it with `proxrl resume DIR` or choose a new directory",
         )
+
+
+def check_creatable(run_dir: Path) -> None:
+    """ConfigError naming ``run_dir`` and the reason unless it is a writable directory or can be created:
+    it is a file, a folder above it is a file, or the system refuses (a read-only or virtual file system
+    such as /proc, no permission). Tried by creating it; the folders made are removed again."""
+    run_dir = Path(run_dir)
+    if run_dir.is_dir():
+        if not os.access(run_dir, os.W_OK | os.X_OK):
+            raise ConfigError("run_dir", str(run_dir), "is a directory this user cannot write to")
+        return
+    if run_dir.exists():
+        raise ConfigError("run_dir", str(run_dir), "is a file, not a directory; choose another --run-dir")
+    missing = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
+    try:
+        run_dir.mkdir(parents=True)
+    except OSError as e:
+        raise ConfigError("run_dir", str(run_dir), _why_not_created(run_dir, e)) from None
+    for d in missing:  # innermost first; one that another process filled meanwhile stays
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+def _why_not_created(run_dir: Path, error: OSError) -> str:
+    """Why ``run_dir`` could not be created, from the OSError of its mkdir."""
+    blocking = next((d for d in run_dir.parents if d.exists() and not d.is_dir()), None)
+    if blocking is not None:
+        return f"cannot be created: {blocking} is a file, not a directory"
+    return f"cannot be created: mkdir {error.filename or run_dir} failed ({error.strerror or error})"
 
 
 def holds_run(run_dir: Path) -> bool:
