@@ -22,12 +22,13 @@ import gymnasium as gym
 import numpy as np
 
 from proxrl.config import ConfigError, closest
+from proxrl.errors import ProxrlError
 from proxrl.fast_mujoco import MujocoVectorEnv, fast_step_supported
 
-__all__ = ["make_vec_env", "check_spaces", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
+__all__ = ["make_vec_env", "check_spaces", "env_failure", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
 
 
-class EnvError(ValueError):
+class EnvError(ProxrlError, ValueError):
     """The environment produced or declared something proxrl cannot use."""
 
 
@@ -63,11 +64,13 @@ def check_env_id(env_id: str) -> None:
     """Raise :class:`ConfigError` for an unregistered id, suggesting the closest registered one.
 
     A module-qualified id (``mymodule:MyEnv-v0``, Gymnasium's syntax) imports ``mymodule`` first."""
-    from proxrl.plugins import env_module, import_modules
+    from proxrl.plugins import env_module, import_problem
 
     module = env_module(env_id)
     if module is not None:
-        import_modules([module], field="env")
+        problem = import_problem(module)
+        if problem is not None:
+            raise ConfigError("env", env_id, f"names the module {module!r}, which {problem}")
         name = env_id.partition(":")[2]
         if name not in gym.registry:
             raise ConfigError(
@@ -94,36 +97,22 @@ def make_vec_env(
     Gymnasium's SyncVectorEnv is used). ``env_kwargs`` go to the env's constructor (then Gymnasium's
     SyncVectorEnv is used: the fast vector step knows only the default envs)."""
     env_kwargs = dict(env_kwargs or {})
-    if backend == "envpool":
-        if env_kwargs:
-            raise ConfigError("env_kwargs", env_kwargs, "is not supported with env_backend 'envpool'")
-        from proxrl.envpool_backend import EnvPoolVectorEnv
-
-        envs: gym.vector.VectorEnv = EnvPoolVectorEnv(env_id, num_envs)
-    elif backend in ("gymnasium", "gymnasium-sync"):
-        check_env_id(env_id)
-        if backend == "gymnasium" and not env_kwargs and fast_step_supported(env_id):
-            if processes > 1:
-                from proxrl.env_workers import ProcessVectorEnv
-
-                envs = ProcessVectorEnv(env_id, num_envs, processes)
-            else:
-                envs = MujocoVectorEnv(env_id, num_envs)
-        else:
-            try:
-                envs = gym.make_vec(
-                    env_id,
-                    num_envs=num_envs,
-                    vectorization_mode="sync",
-                    vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-                    **env_kwargs,
-                )
-            except TypeError as e:
-                if not env_kwargs:
-                    raise
-                raise ConfigError("env_kwargs", env_kwargs, f"were rejected by {env_id}'s constructor ({e})") from None
-    else:
+    if backend not in ("gymnasium", "gymnasium-sync", "envpool"):
         raise ConfigError("env_backend", backend, "must be 'gymnasium', 'gymnasium-sync' or 'envpool'")
+    if backend == "envpool" and env_kwargs:
+        raise ConfigError("env_kwargs", env_kwargs, "is not supported with env_backend 'envpool'")
+    if backend != "envpool":
+        check_env_id(env_id)
+    try:
+        envs = _create_vec_env(env_id, num_envs, backend, processes, env_kwargs)
+    except ProxrlError:
+        raise
+    except TypeError as e:
+        if not env_kwargs:
+            raise EnvError(env_failure(env_id, e, "could not be created")) from e
+        raise ConfigError("env_kwargs", env_kwargs, f"were rejected by {env_id}'s constructor ({e})") from None
+    except Exception as e:  # noqa: BLE001 - the env's constructor (or a missing optional dependency of it)
+        raise EnvError(env_failure(env_id, e, "could not be created")) from e
     try:
         check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
         probe_env(env_id, envs)
@@ -131,6 +120,37 @@ def make_vec_env(
         envs.close()
         raise
     return envs
+
+
+def _create_vec_env(
+    env_id: str, num_envs: int, backend: str, processes: int, env_kwargs: dict[str, Any]
+) -> gym.vector.VectorEnv:
+    """The vector env of :func:`make_vec_env`, unchecked."""
+    if backend == "envpool":
+        from proxrl.envpool_backend import EnvPoolVectorEnv
+
+        return EnvPoolVectorEnv(env_id, num_envs)
+    if backend == "gymnasium" and not env_kwargs and fast_step_supported(env_id):
+        if processes > 1:
+            from proxrl.env_workers import ProcessVectorEnv
+
+            return ProcessVectorEnv(env_id, num_envs, processes)
+        return MujocoVectorEnv(env_id, num_envs)
+    return gym.make_vec(
+        env_id,
+        num_envs=num_envs,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
+        **env_kwargs,
+    )
+
+
+def env_failure(env_id: str, error: BaseException, what: str) -> str:
+    """One line for an exception raised inside the environment: ``environment ID <what>: Type: message``;
+    a Gymnasium ``DependencyNotInstalled`` says that an optional dependency of the env is missing."""
+    if isinstance(error, gym.error.DependencyNotInstalled):
+        return f"environment {env_id} needs an optional dependency that is not installed: {error}"
+    return f"environment {env_id} {what}: {type(error).__name__}: {error}"
 
 
 def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
@@ -147,7 +167,7 @@ def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
         obs, _ = env.reset(seed=0)
         out = env.step(env.action_space.sample())
     except Exception as e:  # noqa: BLE001 - any failure here is the environment's
-        raise EnvError(f"environment {env_id} failed its first reset/step: {type(e).__name__}: {e}") from e
+        raise EnvError(env_failure(env_id, e, "failed its first reset/step")) from e
     if not isinstance(out, tuple) or len(out) != 5:
         n = len(out) if isinstance(out, tuple) else type(out).__name__
         raise EnvError(f"environment {env_id}: step returned {n} values; Gymnasium's API needs 5")

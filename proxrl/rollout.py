@@ -11,8 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from proxrl.envs import EnvError, Normalizer
+from proxrl.env_workers import EnvWorkerError
+from proxrl.envs import EnvError, Normalizer, env_failure
 from proxrl.envstate import get_env_states, set_env_states
+from proxrl.errors import ProxrlError
 from proxrl.onpolicy import Rollout, act
 from proxrl.rows import ModelError
 
@@ -26,12 +28,20 @@ class Collector:
     vector env then holds ``len(normalizers)`` consecutive blocks of ``num_envs / len(normalizers)``
     envs, block ``s`` belonging to seed ``s`` with its own normaliser, episodes and step counter,
     and ``policy(params, obs, noise)`` acts for all blocks in one call (params stacked per seed).
+    An exception raised inside the environment's reset or step becomes an :class:`EnvError` naming
+    ``env_id`` and the step (an env worker's :class:`~proxrl.env_workers.EnvWorkerError` stays itself).
     """
 
     def __init__(
-        self, envs: Any, model: Any, normalizers: list[Normalizer], num_steps: int, policy: Any = None
+        self,
+        envs: Any,
+        model: Any,
+        normalizers: list[Normalizer],
+        num_steps: int,
+        policy: Any = None,
+        env_id: str = "(unnamed)",
     ) -> None:
-        self.envs, self.model, self.normalizers = envs, model, normalizers
+        self.envs, self.model, self.normalizers, self.env_id = envs, model, normalizers, env_id
         T, N = num_steps, envs.num_envs
         self.members, self.envs_per_member = len(normalizers), N // len(normalizers)
         self.policy = policy or (lambda params, obs, noise: act(model, params, obs, noise))
@@ -67,7 +77,12 @@ class Collector:
     def reset(self, seeds: list[int]) -> np.ndarray:
         """Reset the envs, seed ``s``'s block with ``s, s+1, ...``; returns the raw first observation."""
         E = self.envs_per_member
-        raw, _ = self.envs.reset(seed=[seed + j for seed in seeds for j in range(E)])
+        try:
+            raw, _ = self.envs.reset(seed=[seed + j for seed in seeds for j in range(E)])
+        except (ProxrlError, EnvWorkerError):
+            raise
+        except Exception as e:  # noqa: BLE001 - raised by the environment's own code
+            raise EnvError(env_failure(self.env_id, e, "failed to reset")) from e
         check_finite_obs(raw, 0)
         self.obs = self._norm_obs(raw)
         return raw
@@ -108,7 +123,12 @@ class Collector:
             if self.continuous and not np.isfinite(a).all():
                 raise ModelError(f"the policy produced a non-finite action at iteration {iteration + 1}, step {t}")
             self.act_buf[t] = a
-            raw, reward, term, trunc, info = envs.step(np.clip(a, self.low, self.high) if self.continuous else a)
+            try:
+                raw, reward, term, trunc, info = envs.step(np.clip(a, self.low, self.high) if self.continuous else a)
+            except (ProxrlError, EnvWorkerError):
+                raise
+            except Exception as e:  # noqa: BLE001 - raised by the environment's own code
+                raise EnvError(env_failure(self.env_id, e, f"failed at step {self.global_step + E:,}")) from e
             self.global_step += E
             check_finite_step(raw, reward, self.global_step)
             done = term | trunc

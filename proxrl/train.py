@@ -21,7 +21,7 @@ import numpy as np
 
 from proxrl._jax_setup import configure_jax
 from proxrl.checkpoint import CheckpointError, restore_learner, scan_checkpoints
-from proxrl.config import TrainConfig, from_dict, validate
+from proxrl.config import TrainConfig, from_dict, likely_causes, validate
 from proxrl.env_workers import resolve_env_processes
 from proxrl.envs import Normalizer, make_vec_env, normalizer_settings
 from proxrl.learner import build_learner
@@ -65,8 +65,26 @@ def train(
     ``cfg.num_seeds > 1`` trains that many seeds in this process; each seed is a run of its own in
     ``run_dir/seed<s>`` (resumable together with ``proxrl resume run_dir``); ``Result.members``
     holds one :class:`Result` per seed and ``Result.learner`` the stacked learner states.
+
+    A :class:`ModelError` names the settings that are its likely cause (:func:`proxrl.config.likely_causes`).
     """
     validate(cfg)
+    try:
+        return _train_checked(cfg, callback, resume, checkpoint)
+    except ModelError as e:
+        causes = likely_causes(cfg)
+        if not causes:
+            raise
+        raise ModelError(f"{e}{causes}") from e
+
+
+def _train_checked(
+    cfg: TrainConfig,
+    callback: Callable[[int, dict[str, float]], None] | None,
+    resume: bool,
+    checkpoint: Path | str | None,
+) -> Result:
+    """:func:`train` of a validated config."""
     cfg = resolve_env_processes(cfg)  # "auto" -> the number used (recorded in config.json)
     if cfg.env_backend == "jax":  # the on-device rollout source, in the same loop
         from proxrl.ondevice import train_on_device
@@ -109,7 +127,7 @@ class HostRollouts:
         self.model, self.update, self.envs = model, update, envs
         self.normalizers = [_normalizer(m, model.obs_dim) for m in members]
         policy = None if S == 1 else (lambda params, obs, noise: act_seeds(model, S, params, obs, noise))
-        self.collector = Collector(envs, model, self.normalizers, cfg.onpolicy.num_steps, policy)
+        self.collector = Collector(envs, model, self.normalizers, cfg.onpolicy.num_steps, policy, env_id=cfg.env)
         self.rollout_keys = [jax.random.fold_in(jax.random.PRNGKey(m.seed), 1) for m in members]
         self.shape = (cfg.onpolicy.num_steps, cfg.num_envs)
         self.raw = self.collector.reset([m.seed for m in members])
