@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import shlex
 import sys
@@ -16,14 +17,11 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from proxrl.checkpoint import CheckpointError
-from proxrl.config import ConfigError, TrainConfig, closest, validate
-from proxrl.envs import EnvError
-from proxrl.evaluate import RenderUnavailable
+from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest, validate
+from proxrl.errors import ProxrlError
 from proxrl.plugins import EnvKwargs, Imports, import_modules
-from proxrl.rollout import ModelError
 
-__all__ = ["main", "EvalArgs", "ResumeArgs", "TrainArgs", "default_run_dir"]
+__all__ = ["main", "EvalArgs", "ResumeArgs", "TrainArgs", "check_train_args", "default_run_dir", "one_line"]
 
 
 @dataclass
@@ -253,6 +251,13 @@ def _describe_steps(cfg: TrainConfig) -> str:
     return text + (f", seeds {cfg.seed}..{cfg.seed + cfg.num_seeds - 1}" if cfg.num_seeds > 1 else "")
 
 
+def check_train_args(args: TrainArgs) -> None:
+    """ConfigError for a setting of the train command's own (--eval-every, --eval-episodes), used or not."""
+    for name, value, least in (("eval_every", args.eval_every, 0), ("eval_episodes", args.eval_episodes, 1)):
+        if not isinstance(value, int) or isinstance(value, bool) or not least <= value <= INT32_MAX:
+            raise ConfigError(name, value, f"must be an integer in [{least}, {INT32_MAX:,}]")
+
+
 def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
     """``cfg`` with a checkpoint at every ``every``-th iteration (what --eval-every evaluates)."""
     if not cfg.run_dir:
@@ -297,6 +302,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
         result = train(cfg, resume=True, checkpoint=resume_args.checkpoint)
     else:
         assert args is not None
+        check_train_args(args)
         cfg = args.config
         if args.save and cfg.run_dir is None:
             cfg = dataclasses.replace(cfg, run_dir=default_run_dir(cfg))
@@ -405,12 +411,41 @@ def _one_line_warning(message: Any, category: type[Warning], *args: Any, **kwarg
     print(f"proxrl: warning: {message}", file=sys.stderr)
 
 
+DEBUG_FLAG = "--debug"
+"""Anywhere on the command line (or ``PROXRL_DEBUG=1`` in the environment): an error of proxrl's is raised
+with its traceback instead of printed as one line."""
+
+
+def debug_requested(argv: list[str]) -> tuple[bool, list[str]]:
+    """(whether ``--debug`` is in ``argv`` or ``PROXRL_DEBUG`` is set to 1, ``argv`` without ``--debug``)."""
+    rest = [a for a in argv if a != DEBUG_FLAG]
+    return len(rest) < len(argv) or os.environ.get("PROXRL_DEBUG", "") == "1", rest
+
+
+def one_line(error: BaseException) -> str:
+    """``proxrl: error: <message>``, the message's line breaks and runs of spaces made single spaces."""
+    return "proxrl: error: " + " ".join(str(error).split())
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the proxrl command; returns the exit status (2 for a usage or config error)."""
+    """Entry point of the proxrl command; returns the exit status (2 for an error of proxrl's, printed as one
+    line on stderr; with ``--debug`` or ``PROXRL_DEBUG=1`` it is raised with its traceback instead)."""
+    debug, args = debug_requested(sys.argv[1:] if argv is None else list(argv))
+    try:
+        return _command(args)
+    except (ProxrlError, FileNotFoundError) as e:
+        if debug:
+            raise
+        print(one_line(e), file=sys.stderr)
+        return 2
+
+
+def _command(argv: list[str]) -> int:
+    """Parse ``argv`` (tyro: a usage error exits with status 2) and run the command."""
     from proxrl._jax_setup import configure_jax
 
     configure_jax()  # the command line is an entry point: it may set JAX's global options
-    moved = moved_flag(sys.argv[1:] if argv is None else argv)
+    moved = moved_flag(argv)
     if moved is not None:
         print(f"proxrl: error: {moved}", file=sys.stderr)
         return 2
@@ -426,7 +461,8 @@ def main(argv: list[str] | None = None) -> int:
         },
         args=argv,
         prog="proxrl",
-        description="proxrl: proximity-constrained reinforcement learning",
+        description="proxrl: proximity-constrained reinforcement learning (--debug anywhere, or PROXRL_DEBUG=1: "
+        "an error shows its traceback instead of one line)",
     )
     shown, warnings.showwarning = warnings.showwarning, _one_line_warning
     try:
@@ -436,7 +472,7 @@ def main(argv: list[str] | None = None) -> int:
             import_modules(cmd.imports, "import")
             return _train(None, cmd)
         if isinstance(cmd, ReproduceArgs):
-            return _reproduce(cmd, sys.argv[1:] if argv is None else list(argv))
+            return _reproduce(cmd, argv)
         if isinstance(cmd, PlotArgs):
             return _plot(cmd)
         if isinstance(cmd, SweepArgs):
@@ -444,9 +480,6 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(cmd, SummarizeArgs):
             return _summarize(cmd)
         return _eval(cmd)
-    except (ConfigError, CheckpointError, RenderUnavailable, EnvError, ModelError, FileNotFoundError) as e:
-        print(f"proxrl: error: {e}", file=sys.stderr)
-        return 2
     finally:
         warnings.showwarning = shown
 
