@@ -1,8 +1,10 @@
 """`proxrl train` with bad input (issue 20): every numeric flag, negative, zero, NaN, inf, huge and of the
-wrong type, and the cases a CLI fuzz found. Each call is `proxrl.cli.main(argv)` in this process: a value is
-either accepted (the command gets as far as building the envs, which the fixture stops) or refused with a
-non-zero exit and a message naming the field, never with a traceback. Validation runs before any env is
-built or anything compiled, so each case costs milliseconds; three cases train or step an env, tiny."""
+wrong type, and the cases a CLI fuzz found. A value is either accepted (the command gets as far as building
+the envs, which the fixture stops) or refused with a non-zero exit and a message naming the field, never
+with a traceback. Every flag goes through `proxrl.cli.main(argv)` in this process (tyro's parse, the
+validation, the one handler); the other values of each field go to the same checks directly (tyro's parse
+costs 50 ms a call, the checks less than 1). Validation runs before any env is built or anything compiled;
+only the env-failure cases build an env, one steps it, one trains (one tiny iteration), one is a subprocess."""
 
 from __future__ import annotations
 
@@ -65,10 +67,13 @@ def numeric_flags(cls: type = TrainArgs, prefix: str = "") -> list[tuple[str, st
 
 
 FLAGS = numeric_flags()
-ON_THE_COMMAND_LINE = {int: ["1.5", "nan"], float: ["abc", "nan"]}
-"""Given to ``proxrl train`` for every flag of the kind: of the wrong type (tyro refuses it) and NaN (an int
-flag's tyro refuses, a float flag's validation): both refused, neither with a traceback."""
-REFUSED = {int: [2**31, -(2**31) - 1, 10**20, 1.5, "7", True], float: [math.nan, math.inf, -math.inf, 1e39, "0.1"]}
+ON_THE_COMMAND_LINE = {int: ["nan"], float: ["abc", "nan"]}
+"""Given to ``proxrl train`` for every flag of the kind: of the wrong type (tyro refuses it; NaN, for an int
+flag) and NaN (a float flag's validation refuses it): refused, without a traceback."""
+REFUSED = {
+    int: [2**31, -(2**31) - 1, 10**20, 1.5, math.nan, "7", True],
+    float: [math.nan, math.inf, -math.inf, 1e39, "0.1", None],
+}
 """Refused by the validation of every field of the kind: not finite, beyond int32 (total_steps: int64) or
 float32, of the wrong type (in the Python API)."""
 WIDE_INTS = {"total_steps": 2**63}
@@ -325,38 +330,23 @@ def test_debug_flag_and_env_var_show_the_traceback(monkeypatch, capsys):
 
 FUZZ_ENV = """
 import gymnasium as gym
-import numpy as np
 
 
-class StepFails(gym.Env):
-    observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-    steps = 0
-
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return np.zeros(3, np.float32), {}
-
-    def step(self, action):
-        self.steps += 1
-        if self.steps == 5:
-            raise RuntimeError("the simulator lost its state")
-        return np.zeros(3, np.float32), 0.0, False, False, {}
+def make(**kwargs):
+    raise ValueError("no such track")
 
 
-gym.register("FuzzStep-v0", entry_point=StepFails, max_episode_steps=200)
+gym.register("FuzzBadInit-v0", entry_point=make, max_episode_steps=200)
 """
 
 
 def test_the_command_prints_no_traceback(tmp_path):
     """The real entry point in a subprocess: a user's env, named by a module-qualified id of a module in
-    the current directory, raises at its 5th step; stderr has the one line and no traceback."""
+    the current directory, fails in its constructor; stderr has the one line and no traceback."""
     (tmp_path / "fuzzenv.py").write_text(FUZZ_ENV)
     env = {k: v for k, v in os.environ.items() if k != "PROXRL_DEBUG"} | {"PYTHONPATH": str(ROOT)}
-    flags = ["--env", "fuzzenv:FuzzStep-v0", "--algo", "ppo", "--num-envs", "1", "--policy.hidden-sizes", "4"]
-    cmd = [sys.executable, "-m", "proxrl.cli", *BASE, *flags]
+    cmd = [sys.executable, "-m", "proxrl.cli", *BASE, "--env", "fuzzenv:FuzzBadInit-v0"]
     p = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
-    last = p.stderr.strip().splitlines()[-1]
-    expected = "environment fuzzenv:FuzzStep-v0 failed at step 4: RuntimeError: the simulator lost its state"
-    assert last == f"proxrl: error: {expected}", p.stderr
+    expected = "environment fuzzenv:FuzzBadInit-v0 could not be created: ValueError: no such track"
+    assert p.stderr.strip().splitlines()[-1] == f"proxrl: error: {expected}", p.stderr
