@@ -50,6 +50,7 @@ class Claim:
     ceiling: float | None = None  # the task's maximum return, if any
     note: str = ""
     ref: str = "ppo"  # the method whose mean sets the return margin
+    fresh: bool = False  # a confirmation on fresh seeds: ``old`` is what the earlier seeds gave
     extra: dict = field(default_factory=dict)
 
 
@@ -376,6 +377,7 @@ def confirmations() -> list[Claim]:
             "holds with seeds 0-9 (+846)",
             "holds",
             note="pre-registered, commit 5235e8a",
+            fresh=True,
         ),
         Claim(
             "CONFIRMATION (fresh seeds): HalfCheetah 3M: PC-PPO's return above PPO's",
@@ -386,6 +388,7 @@ def confirmations() -> list[Claim]:
             "+2,323 with seeds 0-4 (inconclusive)",
             "inconclusive",
             note="pre-registered, commit 5235e8a",
+            fresh=True,
         ),
         Claim(
             "CONFIRMATION (fresh seeds): Hopper cell lr 1e-3 / log-std -1: PC-PPO above PPO",
@@ -396,6 +399,7 @@ def confirmations() -> list[Claim]:
             "+565 with seeds 5-9 (inconclusive)",
             "inconclusive",
             note="pre-registered, commit 5235e8a",
+            fresh=True,
         ),
         Claim(
             "PLACEBO: PC-PPO's return above the placebo's (HalfCheetah 1M)",
@@ -435,7 +439,10 @@ def why(c: Claim, new: str, v: dict) -> str:
     if n <= 5 and (lo > 0 or hi < 0) and v["p_perm"] >= 0.05:
         parts.append("the interval excludes 0 but 5 pairs cannot pass the sign-flip test (p ≥ 0.0625)")
     elif c.old_cat in ("holds", "contradicted") and new == "inconclusive" and lo <= 0 <= hi:
-        parts.append("the t/BCa envelope includes 0 (the percentile bootstrap was too narrow)")
+        if c.fresh:
+            parts.append("on the fresh seeds the t/BCa envelope includes 0")
+        else:
+            parts.append("the t/BCa envelope includes 0 (the percentile bootstrap was too narrow)")
     if c.equivalence and new == "inconclusive":
         parts.append(f"TOST p = {v['p_tost']:.2f}: no equivalence within ±{v['margin']:.3g} (absence of evidence)")
     if c.old_cat == "equivalent" and new == "inconclusive" and not c.equivalence:
