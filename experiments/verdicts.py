@@ -434,7 +434,9 @@ def why(c: Claim, new: str, v: dict) -> str:
     n = v["n"][0]
     lo, hi = v["ci"]
     parts = []
-    if new == c.old_cat:
+    if c.old == "(new)":
+        parts.append("a new claim")
+    elif new == c.old_cat:
         parts.append("unchanged")
     if n <= 5 and (lo > 0 or hi < 0) and v["p_perm"] >= 0.05:
         parts.append("the interval excludes 0 but 5 pairs cannot pass the sign-flip test (p ≥ 0.0625)")
