@@ -14,6 +14,8 @@ by the rotation that keeps the ``keep`` newest).
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import hashlib
 import json
 import os
@@ -31,6 +33,11 @@ import numpy as np
 __all__ = [
     "CheckpointError",
     "CheckpointSchedule",
+    "StorageError",
+    "atomic_write_bytes",
+    "is_storage_error",
+    "remove_stale_temp_files",
+    "storage_error",
     "Skipped",
     "save_checkpoint",
     "load_checkpoint",
@@ -61,20 +68,124 @@ class CheckpointError(ValueError):
         self.kind = kind
 
 
+def temp_path(path: Path) -> Path:
+    """The temporary file :func:`atomic_write_bytes` writes ``path`` through: ``.<name>.tmp-<pid>``."""
+    return path.with_name(f".{path.name}.tmp-{os.getpid()}")
+
+
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` so that readers see either the old file or the complete new one."""
+    """Write ``data`` to ``path`` so that readers see either the old file or the complete new one.
+
+    The data goes to :func:`temp_path`, is fsync'ed and renamed over ``path``. On any failure (a full
+    disk, a signal) the temporary file is removed and the old ``path`` is untouched; an ``OSError``
+    names ``path`` (``filename``), whichever call failed (a write to the open file names none)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    tmp = temp_path(path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            e.filename, e.filename2 = str(path), None  # the file being written, not its temporary name
+        raise
     dir_fd = os.open(path.parent, os.O_RDONLY)
     try:
         os.fsync(dir_fd)
     finally:
         os.close(dir_fd)
+
+
+_TEMP = re.compile(r"^\..+\.tmp-(\d+)$")
+
+
+def _process_alive(pid: int) -> bool:
+    """Whether a process with this id exists (one of another user counts as alive)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temp_files(directory: Path) -> list[Path]:
+    """Remove the temporary files (``.<name>.tmp-<pid>``) that a process killed in the middle of
+    :func:`atomic_write_bytes` left in ``directory``; returns the ones removed.
+
+    A file is stale when its process no longer exists, or is this process: the training loop calls
+    this before it writes anything there, and a failed write of this process removes its own file, so
+    one with this process's id was left by an earlier process that had the same id (a container restarted
+    with the same PID). A file of another live process is kept: it may be writing it now. A file that
+    cannot be removed (a read-only disk) is left; the write that follows reports the disk."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return []
+    removed = []
+    for p in sorted(directory.iterdir()):
+        m = _TEMP.match(p.name)
+        if m is None or not p.is_file():
+            continue
+        pid = int(m.group(1))
+        if pid != os.getpid() and _process_alive(pid):
+            continue
+        with contextlib.suppress(OSError):
+            p.unlink()
+            removed.append(p)
+    return removed
+
+
+STORAGE_ERRNOS = {
+    errno.ENOSPC: "free space on that disk (or move the run directory to a disk with room)",
+    errno.EDQUOT: "free space in your disk quota (or move the run directory elsewhere)",
+    errno.EROFS: "make the file system writable (or copy the run directory to a writable disk and resume the copy)",
+}
+"""The errors of a run directory that cannot be written, and what to do about each."""
+
+
+class StorageError(CheckpointError):
+    """The run directory could not be written: its disk is full (``ENOSPC``), over quota (``EDQUOT``) or
+    read-only (``EROFS``). The message is one line: the file, the reason, what was kept (the last good
+    checkpoint) and what to do; ``errno`` is the system's error number. A :class:`CheckpointError`
+    (``kind`` ``"storage"``), so the ``proxrl`` command prints it as one line."""
+
+    def __init__(self, message: str, errno_: int) -> None:
+        super().__init__(message, "storage")
+        self.errno = errno_
+
+
+def is_storage_error(e: BaseException, directories: list[Path]) -> bool:
+    """Whether ``e`` is an OSError of :data:`STORAGE_ERRNOS` on a file inside one of ``directories``."""
+    if not isinstance(e, OSError) or e.errno not in STORAGE_ERRNOS or e.filename is None:
+        return False
+    target = Path(os.fsdecode(e.filename)).absolute()
+    return any(target.is_relative_to(Path(d).absolute()) for d in directories)
+
+
+def storage_error(e: OSError, run_dir: Path) -> StorageError:
+    """The one-line :class:`StorageError` for ``e`` (see :func:`is_storage_error`) in ``run_dir``."""
+    run_dir = Path(run_dir)
+    reason = f"{e.strerror or os.strerror(e.errno)} ({errno.errorcode.get(e.errno, e.errno)})"
+    try:
+        intact, _ = scan_checkpoints(run_dir / "checkpoints")
+    except (CheckpointError, OSError):
+        intact = []
+    if intact:
+        path, ck = intact[0]
+        kept = f"kept: the last good checkpoint, {path} (iteration {ck['meta'].get('iteration')}), is intact"
+        then = f"then continue with `proxrl resume {run_dir}`"
+    else:
+        kept = "no checkpoint had been written yet"
+        then = f"then `proxrl resume {run_dir}` starts the run over from iteration 0"
+    return StorageError(
+        f"cannot write {os.fsdecode(e.filename)}: {reason}; the run stopped. {kept}; {STORAGE_ERRNOS[e.errno]}, {then}",
+        e.errno,
+    )
 
 
 def save_checkpoint(
