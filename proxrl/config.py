@@ -262,7 +262,10 @@ class TrainConfig:
     """Number of most recent checkpoints kept."""
     nonfinite: Literal["stop", "skip"] = "stop"
     """A non-finite loss or gradient: stop (ModelError; the last checkpoint is the last good state) or
-    skip that update and count it (losses/nonfinite is the fraction skipped)."""
+    skip that update and count it (losses/nonfinite is the fraction skipped). It covers the model's values
+    only. A NaN/inf observation or reward from the environment always stops the run (EnvError, naming the
+    env and the step), because once let through it would enter the running normaliser's statistics (making
+    every later observation NaN) and the episode's return, which skipping an update cannot undo."""
     tensorboard: bool = True
     """Write TensorBoard event files."""
     progress: bool = True

@@ -24,7 +24,16 @@ import numpy as np
 from proxrl.config import ConfigError, closest
 from proxrl.fast_mujoco import MujocoVectorEnv, fast_step_supported
 
-__all__ = ["make_vec_env", "check_spaces", "probe_env", "RunningMeanStd", "Normalizer", "EnvError"]
+__all__ = [
+    "make_vec_env",
+    "check_spaces",
+    "probe_env",
+    "guard_envs",
+    "CheckedEnv",
+    "RunningMeanStd",
+    "Normalizer",
+    "EnvError",
+]
 
 
 class EnvError(ValueError):
@@ -130,7 +139,75 @@ def make_vec_env(
     except (ConfigError, EnvError):
         envs.close()
         raise
+    if isinstance(envs, gym.vector.SyncVectorEnv):
+        guard_envs(env_id, envs)
     return envs
+
+
+def _describe(out: Any) -> str:
+    """What an env's reset/step returned, in words: '4 values (ndarray, float, bool, dict)'."""
+    if isinstance(out, tuple):
+        return f"{len(out)} values ({', '.join(type(x).__name__ for x in out)})"
+    return f"a {type(out).__name__}"
+
+
+class CheckedEnv(gym.Wrapper):
+    """Checks what the env it wraps returns at every reset and step, after the probe of
+    :func:`probe_env`: Gymnasium's 2-tuple reset and 5-tuple step, observations of the declared shape.
+    Anything else is an :class:`EnvError` naming the env id, its index in the vector, the step of its
+    episode and what it returned, instead of an error from inside Gymnasium's vector env
+    (``ValueError: Output array is the wrong shape``, ``not enough values to unpack``). It sits innermost,
+    under Gymnasium's own wrappers (the time limit unpacks the step too)."""
+
+    def __init__(self, env: gym.Env, env_id: str, index: int) -> None:
+        super().__init__(env)
+        self.env_id, self.index, self.steps = env_id, index, 0
+
+    def _fail(self, what: str) -> EnvError:
+        return EnvError(f"environment {self.env_id} (env {self.index}, step {self.steps} of its episode): {what}")
+
+    def _check_obs(self, call: str, obs: Any) -> None:
+        shape, declared = np.shape(obs), self.env.observation_space.shape
+        if shape != declared:
+            raise self._fail(
+                f"{call} returned an observation of shape {shape}, but its observation space declares {declared}"
+            )
+
+    def reset(self, **kwargs: Any) -> Any:
+        self.steps = 0
+        out = self.env.reset(**kwargs)
+        if not isinstance(out, tuple) or len(out) != 2:
+            raise self._fail(f"reset returned {_describe(out)}; Gymnasium's API needs 2 (obs, info)")
+        self._check_obs("reset", out[0])
+        return out
+
+    def step(self, action: Any) -> Any:
+        self.steps += 1
+        out = self.env.step(action)
+        if not isinstance(out, tuple) or len(out) != 5:
+            raise self._fail(
+                f"step returned {_describe(out)}; Gymnasium's API needs 5 (obs, reward, terminated, truncated, info)"
+                + (
+                    ", and 4 is the old Gym API (obs, reward, done, info)"
+                    if isinstance(out, tuple) and len(out) == 4
+                    else ""
+                )
+            )
+        self._check_obs("step", out[0])
+        return out
+
+
+def guard_envs(env_id: str, envs: gym.vector.SyncVectorEnv) -> None:
+    """Put a :class:`CheckedEnv` innermost in each sub-env of ``envs`` (between the env and Gymnasium's
+    wrappers)."""
+    for i, env in enumerate(envs.envs):
+        if not isinstance(env, gym.Wrapper):
+            envs.envs[i] = CheckedEnv(env, env_id, i)
+            continue
+        w = env
+        while isinstance(w.env, gym.Wrapper):
+            w = w.env
+        w.env = CheckedEnv(w.env, env_id, i)
 
 
 def probe_env(env_id: str, envs: gym.vector.VectorEnv) -> None:
