@@ -20,6 +20,7 @@ from proxrl.checkpoint import CheckpointError
 from proxrl.config import ConfigError, TrainConfig, closest, validate
 from proxrl.envs import EnvError
 from proxrl.evaluate import RenderUnavailable
+from proxrl.loop import StopNow
 from proxrl.plugins import EnvKwargs, Imports, import_modules
 from proxrl.rollout import ModelError
 
@@ -268,15 +269,35 @@ def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
 
 
 def _resume_point(run_dir: str, checkpoint: str | None = None) -> tuple[TrainConfig, int, int]:
-    """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from."""
+    """The config of the run in ``run_dir`` and the (iteration, step) its resume starts from ((0, 0) for
+    a run without any checkpoint: it starts over, :func:`proxrl.rundir.starts_over`)."""
     from proxrl.checkpoint import load_checkpoint
-    from proxrl.rundir import resume_checkpoints, resume_config, seed_configs
+    from proxrl.rundir import resume_checkpoints, resume_config, seed_configs, starts_over
 
     if str(run_dir) and not Path(run_dir).is_dir():
         raise ConfigError("run_dir", run_dir, "does not exist; give the folder of a run written by proxrl train")
     cfg = resume_config(run_dir, checkpoint)
+    if starts_over(seed_configs(cfg), checkpoint):
+        return cfg, 0, 0
     meta = load_checkpoint(resume_checkpoints(seed_configs(cfg), checkpoint)[0])["meta"]
     return cfg, int(meta["iteration"]), int(meta["global_step"])
+
+
+def kept_checkpoint(cfg: TrainConfig) -> str:
+    """What a stopped run left to resume and how, read from disk (the newest intact checkpoint of every
+    seed), in words: 'checkpoint of iteration 4 written in RUN: proxrl resume RUN'."""
+    from proxrl.checkpoint import scan_checkpoints
+    from proxrl.rundir import seed_configs
+
+    if not cfg.run_dir:
+        return "nothing was saved (--no-save)"
+    its = []
+    for m in seed_configs(cfg):
+        intact, _ = scan_checkpoints(Path(m.run_dir) / "checkpoints")
+        its.append(int(intact[0][1]["meta"]["iteration"]) if intact else 0)
+    if min(its) == 0:
+        return f"no checkpoint was written before the stop: `proxrl resume {cfg.run_dir}` starts the run over"
+    return f"checkpoint of iteration {min(its)} written in {cfg.run_dir}: proxrl resume {cfg.run_dir}"
 
 
 def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int:
@@ -293,8 +314,14 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
                     "total_steps", resume_args.total_steps, f"must be at least the {step:,} steps the run has done"
                 )
             cfg = new
-        print(f"{resume_dir}: resumed from checkpoint {iteration} at step {step:,} ({_describe_steps(cfg)})")
-        result = train(cfg, resume=True, checkpoint=resume_args.checkpoint)
+        if iteration:
+            print(f"{resume_dir}: resumed from checkpoint {iteration} at step {step:,} ({_describe_steps(cfg)})")
+        else:
+            print(f"{resume_dir}: no checkpoint, starting the run over from iteration 0 ({_describe_steps(cfg)})")
+        try:
+            result = train(cfg, resume=True, checkpoint=resume_args.checkpoint)
+        except StopNow as e:
+            return _stopped_now(cfg, e)
     else:
         assert args is not None
         cfg = args.config
@@ -327,6 +354,8 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
 
         try:
             result = train(cfg, callback)
+        except StopNow as e:
+            return _stopped_now(cfg, e)
         finally:
             if tracker is not None:
                 tracker.finish()
@@ -335,7 +364,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)
-        print(f"interrupted at {step:,.0f} steps; checkpoint written in {cfg.run_dir}: proxrl resume {cfg.run_dir}")
+        print(f"interrupted at {step:,.0f} steps; {kept_checkpoint(cfg)}")
         return 130
     for r in result.members or [result]:
         last = _last(r)
@@ -355,6 +384,12 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
         print(f"  train longer: proxrl resume {cfg.run_dir} --total-steps {more}")
         print(f"  in Python: proxrl.load({cfg.run_dir!r}).predict(obs)")
     return 0
+
+
+def _stopped_now(cfg: TrainConfig, e: StopNow) -> int:
+    """A second SIGINT/SIGTERM stopped the run at once: say so and what was kept; exit status 130."""
+    print(f"proxrl: {str(e).split(';')[0]}; {kept_checkpoint(cfg)}", file=sys.stderr)
+    return 130
 
 
 def _last(result: Any) -> dict[str, float]:

@@ -15,8 +15,10 @@ A source is anything with the attributes and methods of :class:`RolloutSource`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import signal
 import threading
 import time
@@ -36,20 +38,33 @@ from proxrl.checkpoint import (
     CheckpointError,
     CheckpointSchedule,
     atomic_write_bytes,
+    is_storage_error,
     load_checkpoint,
+    remove_stale_temp_files,
     restore_learner,
     save_checkpoint,
+    storage_error,
 )
 from proxrl.config import TrainConfig, to_dict
 from proxrl.logger import RunLogger
 from proxrl.progress import Progress
 from proxrl.result import DeviceTiming, Result
 from proxrl.rows import check_update, iteration_row
-from proxrl.rundir import GROUP_FILE, check_spaces_match, new_run_id, resume_checkpoints, run_id_of, truncate_metrics
+from proxrl.rundir import (
+    GROUP_FILE,
+    check_spaces_match,
+    checkpoint_times,
+    new_run_id,
+    resume_checkpoints,
+    run_id_of,
+    start_over,
+    starts_over,
+    truncate_metrics,
+)
 
 HINT = "; the last checkpoint on disk is the last good state"
 
-__all__ = ["Iteration", "RolloutSource", "StopOnSignal", "run_loop", "stack", "unstack"]
+__all__ = ["Iteration", "RolloutSource", "StopNow", "StopOnSignal", "run_loop", "stack", "unstack"]
 
 
 @dataclass
@@ -94,27 +109,97 @@ class RolloutSource(Protocol):
         ...
 
 
-class StopOnSignal:
-    """SIGINT/SIGTERM set a flag the loop checks after each call (a second SIGINT aborts)."""
+class StopNow(KeyboardInterrupt):
+    """A second SIGINT/SIGTERM: the run stopped at once, without finishing its iteration; the last
+    checkpoint on disk is kept (and nothing after it was written). A ``KeyboardInterrupt``."""
 
-    def __init__(self) -> None:
+
+class StopOnSignal:
+    """SIGINT/SIGTERM ask the run to stop after the iteration in progress, with a checkpoint of it; a
+    second one stops it at once, keeping the last checkpoint.
+
+    The first signal sets ``requested`` (the loop checks it after each call); the second raises
+    :class:`StopNow` in the main thread. A watcher thread sees every signal the moment it arrives
+    (``signal.set_wakeup_fd``), even while the main thread is inside a long compiled call that runs no
+    Python handler (an update of 100000 epochs): it says on stderr what the signal does, and when the
+    main thread has not left the ``with`` block ``grace`` seconds after the second signal, it ends the
+    process with exit status 130 (``exit``, :func:`os._exit`: like a SIGKILL, which checkpoints,
+    ``metrics.csv`` and TensorBoard survive). The loop says what it is doing and what is kept through
+    ``doing`` and ``kept``."""
+
+    def __init__(self, grace: float = 2.0, exit: Callable[[int], Any] = os._exit) -> None:
         self.requested = False
+        self.doing = "the start-up and the first iteration"
+        self.kept = "no checkpoint has been written yet"
+        self.grace, self._exit = grace, exit
         self._old: dict[int, Any] = {}
+        self._signals = 0
+        self._left = threading.Event()
+        self._pipe: tuple[int, int] | None = None
+        self._old_fd = -1
+        self._watcher: threading.Thread | None = None
 
     def _handler(self, signum: int, frame: Any) -> None:
-        if self.requested and signum == signal.SIGINT:
-            raise KeyboardInterrupt
+        self._signals += 1
         self.requested = True
+        if self._signals >= 2:
+            raise StopNow(
+                f"second {signal.Signals(signum).name}: stopped at once, without finishing {self.doing}; {self.kept}"
+            )
+
+    def _say(self, text: str) -> None:
+        with contextlib.suppress(OSError):
+            os.write(2, f"proxrl: {text}\n".encode())
+
+    def _watch(self, fd: int) -> None:
+        """The watcher thread: one byte per signal arrives on ``fd`` (0 when the block is left)."""
+        seen = 0
+        while True:
+            data = os.read(fd, 64)
+            if not data:
+                return
+            for signum in data:
+                if signum == 0:
+                    return
+                if signum not in (signal.SIGINT, signal.SIGTERM):
+                    continue
+                seen += 1
+                name = signal.Signals(signum).name
+                if seen == 1:
+                    again = f"{name} again stops at once ({self.kept})"
+                    self._say(f"{name}: finishing {self.doing}, then a checkpoint; {again}")
+                elif seen == 2:
+                    self._say(f"second {name}: stopping at once, without finishing {self.doing} ({self.kept})")
+                    if not self._left.wait(self.grace):
+                        self._say(f"still inside a compiled call after {self.grace:g} s: exiting now (status 130)")
+                        self._exit(130)
+                    return
 
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
+            r, w = os.pipe()
+            os.set_blocking(w, False)
+            self._pipe = (r, w)
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old[sig] = signal.signal(sig, self._handler)
+            self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+            self._watcher = threading.Thread(target=self._watch, args=(r,), name="proxrl-signals", daemon=True)
+            self._watcher.start()
         return self
 
     def __exit__(self, *exc: Any) -> None:
+        self._left.set()
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        if self._pipe is not None:
+            signal.set_wakeup_fd(self._old_fd)
+            r, w = self._pipe
+            with contextlib.suppress(OSError):
+                os.write(w, b"\0")
+            if self._watcher is not None:
+                self._watcher.join(timeout=5)
+            os.close(w)
+            os.close(r)
 
 
 def stack(trees: list[Any]) -> Any:
@@ -159,7 +244,53 @@ def run_loop(
 ) -> Result:
     """Train ``members`` (one config per seed, :func:`proxrl.rundir.seed_configs`) from the learner
     states ``templates`` with the rollouts of ``source``; returns the :class:`Result` (one per seed in
-    ``members`` of the result when there are several)."""
+    ``members`` of the result when there are several).
+
+    A run directory that cannot be written (a full disk, a read-only one) raises
+    :class:`proxrl.checkpoint.StorageError`, saying what was kept; a second signal raises
+    :class:`StopNow` (see :class:`StopOnSignal`)."""
+    dirs = [Path(m.run_dir) for m in members if m.run_dir] + ([Path(cfg.run_dir)] if cfg.run_dir else [])
+    try:
+        return _run_loop(cfg, members, model, templates, source, spaces, callback, resume, stop, explicit)
+    except OSError as e:
+        if not is_storage_error(e, dirs):
+            raise
+        where = [d for d in dirs[:-1] if is_storage_error(e, [d])] or dirs
+        raise storage_error(e, where[0]) from e
+
+
+def remove_stale_temps(run_dirs: list[Path]) -> None:
+    """Remove the temporary files that killed processes left in ``run_dirs`` (and their checkpoints/),
+    with one warning naming them (:func:`proxrl.checkpoint.remove_stale_temp_files`)."""
+    removed = [p for d in run_dirs for sub in (d, d / "checkpoints") for p in remove_stale_temp_files(sub)]
+    if removed:
+        warnings.warn(
+            f"removed {len(removed)} temporary file(s) left by a killed process: " + ", ".join(map(str, removed)),
+            stacklevel=4,
+        )
+
+
+def kept_note(run_dir: Path | None, iteration: int) -> str:
+    """What a run stopped now leaves on disk, in words, for the messages of :class:`StopOnSignal`."""
+    if run_dir is None:
+        return "the run is not saved (no run directory)"
+    if iteration == 0:
+        return f"no checkpoint has been written yet: `proxrl resume {run_dir}` would start it over"
+    return f"the checkpoint of iteration {iteration} is kept: `proxrl resume {run_dir}`"
+
+
+def _run_loop(
+    cfg: TrainConfig,
+    members: list[TrainConfig],
+    model: Any,
+    templates: list[Any],
+    source: RolloutSource,
+    spaces: dict[str, str],
+    callback: Callable[[int, dict[str, float]], None] | None,
+    resume: bool,
+    stop: StopOnSignal,
+    explicit: Path | str | None = None,
+) -> Result:
     S = len(members)
     learner = stack(templates)
     run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
@@ -171,8 +302,15 @@ def run_loop(
     recent: deque[float] = deque(maxlen=20)
     histories: list[list[dict[str, float]]] = [[] for _ in members]
     start_iteration, elapsed_before = 0, 0.0
+    note_dir = Path(cfg.run_dir) if cfg.run_dir else None
+    if run_dirs[0] is not None:
+        remove_stale_temps([d for d in run_dirs if d is not None] + ([note_dir] if S > 1 and note_dir else []))
 
-    if resume:
+    fresh = resume and starts_over(members, explicit)
+    if fresh:
+        for d in run_dirs:
+            start_over(d, checkpoint_times(cfg))
+    elif resume:
         paths = resume_checkpoints(members, explicit)
         cks = [load_checkpoint(p) for p in paths]
         learners = []
@@ -188,9 +326,12 @@ def run_loop(
             warnings.warn(
                 f"the state of {cfg.env} could not be captured: resumed training starts from reset environments "
                 "and will not be bit-identical to an uninterrupted run",
-                stacklevel=4,
+                stacklevel=5,
             )
-        histories = [truncate_metrics(d / "metrics.csv", start_iteration) for d in run_dirs]
+        histories = [
+            truncate_metrics(d / "metrics.csv", start_iteration, ck["meta"].get("metrics_row"))
+            for d, ck in zip(run_dirs, cks, strict=True)
+        ]
     loggers: list[RunLogger] = []
     if run_dirs[0] is not None:
         if S > 1:
@@ -205,6 +346,8 @@ def run_loop(
             loggers.append(RunLogger(d, cfg.tensorboard, purge_step=purge))
 
     def checkpoint(iteration: int) -> None:
+        for lg in loggers:  # the rows up to this checkpoint are on disk before it is
+            lg.sync()
         for s, (m, meta) in enumerate(zip(members, metas, strict=True)):
             state = source.checkpoint_state(s)
             loop = state["loop"] | {"iteration": iteration, "elapsed": time.perf_counter() - start}
@@ -215,10 +358,12 @@ def run_loop(
                 state["normalizer"],
                 meta
                 | {"global_step": source.global_step, "iteration": iteration, "rollout_source": source.name}
+                | {"metrics_row": loggers[s].last_row}
                 | state["meta"],
                 m.keep_checkpoints,
                 loop,
             )
+        stop.kept = kept_note(note_dir, iteration)
 
     def maybe_checkpoint(iteration: int, span: int, last: bool) -> None:
         if loggers and schedule.due(iteration, last, stop.requested, span):
@@ -227,6 +372,7 @@ def run_loop(
 
     start = time.perf_counter() - elapsed_before
     schedule = CheckpointSchedule(cfg.checkpoint_every, cfg.checkpoint_seconds, start_iteration)
+    stop.kept = kept_note(note_dir if loggers else None, start_iteration)
     # the bar's total is the steps the iterations make (total_steps rounded down to whole batches)
     progress = Progress(cfg.num_iterations * cfg.batch_size, cfg.progress, source.global_step, seeds=S)
     interrupted = False
@@ -234,6 +380,7 @@ def run_loop(
     try:
         for first in range(start_iteration, n_iter, K):
             count = min(K, n_iter - first)
+            stop.doing = f"iteration {first + 1}" if count == 1 else f"iterations {first + 1}-{first + count}"
             learner, outs = source.run(learner, first, count)
             elapsed = time.perf_counter() - start
             end = first + count
@@ -244,9 +391,7 @@ def run_loop(
                 for s in range(S):
                     m = {k: float(v if S == 1 else v[s]) for k, v in out.metrics.items()}
                     where = f" (seed {members[s].seed})" if S > 1 else ""
-                    check_update(
-                        m, it + 1, cfg.nonfinite, where, "; the last checkpoint on disk is the last good state"
-                    )
+                    check_update(m, it + 1, cfg.nonfinite, where, HINT)
                     row = iteration_row(it + 1, m, *out.episodes[s], source.global_step, elapsed)
                     histories[s].append({"global_step": out.global_step} | row)
                     if loggers:

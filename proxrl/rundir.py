@@ -54,6 +54,9 @@ __all__ = [
     "resume_checkpoints",
     "resume_config",
     "seed_configs",
+    "start_over",
+    "starts_over",
+    "checkpoint_times",
     "truncate_metrics",
 ]
 
@@ -298,12 +301,17 @@ def holds_run(run_dir: Path) -> bool:
 def resume_checkpoints(members: list[TrainConfig], explicit: Path | str | None = None) -> list[Path]:
     """One run's newest intact checkpoint (or ``explicit``); for a group, each seed's checkpoint of the
     latest iteration every seed has intact (:func:`proxrl.rundir.choose_checkpoints`)."""
-    cfg = members[0]
+    every = checkpoint_times(members[0])
+    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
+
+
+def checkpoint_times(cfg: TrainConfig) -> str:
+    """When ``cfg``'s checkpoints are written, in words: 'every 50 iterations and every 120 s'."""
     n = cfg.checkpoint_every
     every = f"every {n} iteration{'s' if n > 1 else ''}" if n else "at the end"
     if cfg.checkpoint_seconds:
         every += f" and every {cfg.checkpoint_seconds:g} s"
-    return choose_checkpoints([Path(m.run_dir) for m in members], explicit, every)
+    return every
 
 
 def resume_config(run_dir: Path | str, checkpoint: Path | str | None = None) -> TrainConfig:
@@ -329,24 +337,42 @@ def check_spaces_match(path: Path, saved: dict[str, Any], now: dict[str, Any]) -
         )
 
 
-def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
-    """Drop rows of ``metrics.csv`` after ``iteration`` (written after the last checkpoint); return the rest."""
+def _read_metrics(path: Path) -> tuple[list[str] | None, list[dict[str, Any]], bool]:
+    """``metrics.csv``'s header, its rows, and whether its last line is cut (no line end: a kill mid-write)."""
+    text = ""
+    if path.exists():
+        with open(path, newline="") as fh:
+            text = fh.read()
+    header = next(csv.reader(io.StringIO(text)), None)
+    rows = list(csv.DictReader(io.StringIO(text)))
+    return header, rows, bool(rows) and not text.endswith("\n")
+
+
+def truncate_metrics(path: Path, iteration: int, checkpointed: dict[str, str] | None = None) -> list[dict[str, float]]:
+    """Drop the rows of ``metrics.csv`` after ``iteration`` (written after the checkpoint resumed from) and
+    any row torn by a kill mid-write; return the rest.
+
+    ``checkpointed`` is the row of ``iteration`` itself as the checkpoint holds it (its cells): when
+    that row is torn or missing (a power loss), it is rewritten from the checkpoint."""
     if not path.exists():
         return []
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
-        fh.seek(0)
-        header = next(csv.reader(fh), None)
-    # a row torn by a kill mid-write has missing fields (None): it is dropped with the rows after it
-    complete = [r for r in rows if None not in r.values() and None not in r and r.get("iteration")]
+    header, rows, cut = _read_metrics(path)
+    # a row torn by a kill mid-write has missing fields (None) or lacks its line end
+    complete = [r for r in rows[: len(rows) - cut] if None not in r.values() and None not in r and r.get("iteration")]
     kept = [r for r in complete if int(r["iteration"]) <= iteration]
-    if len(kept) < len(rows):
-        torn = len(rows) - len(complete)
-        warnings.warn(
-            f"{path}: dropped {len(rows) - len(kept)} row(s) written after the checkpoint of iteration {iteration}"
-            + (f" ({torn} torn by a kill mid-write)" if torn else ""),
-            stacklevel=3,
-        )
+    notes = []
+    if len(complete) > len(kept):
+        after = len(complete) - len(kept)
+        notes.append(f"dropped {after} row(s) written after the checkpoint of iteration {iteration}")
+    if len(rows) > len(complete):
+        notes.append(f"dropped {len(rows) - len(complete)} row(s) torn by a kill mid-write")
+    own = str(iteration)
+    if checkpointed and checkpointed.get("iteration") == own and own not in {r["iteration"] for r in kept}:
+        header = header or list(checkpointed)
+        kept.append({c: checkpointed.get(c, "") for c in header})
+        notes.append(f"rewrote the row of iteration {iteration} from its checkpoint")
+    if notes:
+        warnings.warn(f"{path}: " + "; ".join(notes), stacklevel=3)
     if header is not None:
         buf = io.StringIO()
         w = csv.writer(buf)
@@ -355,3 +381,30 @@ def truncate_metrics(path: Path, iteration: int) -> list[dict[str, float]]:
             w.writerow([r[c] for c in header])
         atomic_write_bytes(path, buf.getvalue().encode())
     return [{metric_key(k): float(v) for k, v in r.items() if v != ""} for r in kept]
+
+
+def starts_over(members: list[TrainConfig], explicit: Path | str | None = None) -> bool:
+    """Whether resuming ``members`` (one run, or the seeds of a group) starts the run over from iteration 0:
+    its ``config.json`` is there but no checkpoint was ever written (the run stopped before its first one:
+    no file named like a checkpoint in ``checkpoints/``, not even a damaged one)."""
+    if explicit is not None:
+        return False
+    dirs = [Path(m.run_dir) for m in members if m.run_dir]
+    return len(dirs) == len(members) and all(
+        (d / CONFIG_FILE).exists() and not checkpoint_files(d / "checkpoints") for d in dirs
+    )
+
+
+def start_over(run_dir: Path, every: str) -> None:
+    """Prepare ``run_dir`` (see :func:`starts_over`) to train again from iteration 0: its ``metrics.csv`` is
+    renamed aside (``metrics.csv.replaced-<time>``), ``config.json`` and its run id are kept; says so."""
+    metrics = Path(run_dir) / "metrics.csv"
+    aside = ""
+    if metrics.exists():
+        rows = _metrics_rows(metrics)
+        aside = f"; its metrics.csv ({rows} row(s)) was renamed to {set_aside(metrics, 'replaced').name}"
+    warnings.warn(
+        f"{run_dir} has no checkpoint (the run stopped before its first one; checkpoints are written {every}): "
+        f"starting it over from iteration 0 with its config.json{aside}",
+        stacklevel=4,
+    )

@@ -223,14 +223,19 @@ def test_checkpoint_schedule_counts_a_multiple_inside_a_call_of_several_iteratio
 
 
 def test_no_checkpoint_message_says_what_the_run_dir_holds_and_how_to_start_again(tmp_path):
+    # a run without any checkpoint file starts over (tests/test_faults.py); one whose only checkpoint is
+    # damaged is refused with what the directory holds
     cfg = _tiny(tmp_path / "r", iterations=3, checkpoint_every=50, checkpoint_seconds=0.0)
     with pytest.raises(_Crash):
         train(cfg, callback=_crash_at(0))
+    _ckpt(tmp_path / "r", 1).parent.mkdir(exist_ok=True)
+    _ckpt(tmp_path / "r", 1).write_bytes(b"")
     with pytest.raises(CheckpointError) as e:
         resume(tmp_path / "r")
     msg = str(e.value)
-    assert "stopped before its first checkpoint" in msg and "every 50 iterations" in msg
-    assert "config.json (InvertedPendulum-v5, ppo), metrics.csv with 1 row(s), no checkpoint" in msg
+    assert "no checkpoint is intact" in msg and "every 50 iterations" in msg
+    assert "config.json (InvertedPendulum-v5, ppo), metrics.csv with 1 row(s), unusable checkpoints: " in msg
+    assert "ckpt_00000001.msgpack (is empty (0 bytes))" in msg
     assert "Start the run again with the same `proxrl train` command and a new --run-dir" in msg
     assert "\n" not in msg
 
