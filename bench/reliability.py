@@ -9,7 +9,7 @@
   plus a uniform fraction of one iteration's time; then ``proxrl resume`` finishes it. Counted:
   resumed, metrics.csv clean (consecutive complete rows) and every row, the parameters, the
   optimizer state and the normaliser bit-identical to an uninterrupted run; a kill before the
-  first checkpoint is counted apart (with the message ``resume`` gave).
+  first checkpoint is counted apart (``resume`` starts such a run over from iteration 0).
 * **SIGINT/SIGTERM** (``--signals N``, alternating): a third are sent from the training callback
   (the window after the checkpoint decision of an iteration, at a random iteration), the rest from
   outside at a random moment (as for SIGKILL). Counted: the process ends interrupted (exit 130)
@@ -195,9 +195,9 @@ def kill_trials(work: Path, n: int, ref: dict[str, Any], iterations: int, rng: r
         trial["rows_on_disk"] = len(rows(d)) if (d / "metrics.csv").exists() else 0
         if proc.returncode == 0:
             trial |= {"outcome": "finished before the kill", "ok": True}
-        elif trial["checkpoint"] is None:
-            msg = _cli("resume", str(d))
-            trial |= {"outcome": "killed before the first checkpoint", "message": msg.stderr.strip()[:300]}
+        elif trial["checkpoint"] is None:  # resume starts the run over from iteration 0
+            ok, what = _resume_and_compare(d, ref)
+            trial |= {"outcome": "killed before the first checkpoint, started over, " + what, "ok": ok}
         else:
             ok, what = _resume_and_compare(d, ref)
             trial |= {"outcome": "resumed, " + what, "ok": ok and clean_metrics(d)}
@@ -417,9 +417,9 @@ def summarize(results: dict[str, Any]) -> str:
             f"{sum(t['exit'] == 0 for t in k)} finished before the kill; metrics.csv clean right after the kill "
             f"in {sum(t['metrics_clean_after_kill'] for t in k)}/{len(k)} (a torn last row is dropped on resume)"
         )
-        before = [t["message"] for t in k if t["checkpoint"] is None]
+        before = [t for t in k if t["checkpoint"] is None and t["exit"] != 0]
         if before:
-            lines.append(f"  resume of a run killed before its first checkpoint: {before[0]}")
+            lines.append(f"  killed before the first checkpoint and started over: {sum(t['ok'] for t in before)} ok")
     if results.get("signals"):
         s = results["signals"]
         cb = [t for t in s if t["when"].startswith("callback")]

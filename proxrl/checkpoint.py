@@ -9,7 +9,11 @@ executed. Files of version 1 (plain msgpack, no header, no checksum) are still r
 
 :func:`scan_checkpoints` walks a run's checkpoints newest first and reports the ones it has to skip
 (and why); :func:`set_aside` renames a bad file out of the way (checkpoints are never deleted, except
-by the rotation that keeps the ``keep`` newest).
+by the rotation that keeps the ``keep`` newest, after the new one is in place).
+
+:func:`atomic_write_bytes` removes its temporary file when a write fails; :func:`remove_stale_temp_files`
+removes those that killed processes left. :func:`storage_error` turns a full or read-only disk into the
+one-line :class:`StorageError` that says what was kept.
 """
 
 from __future__ import annotations

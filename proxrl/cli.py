@@ -285,7 +285,7 @@ def _resume_point(run_dir: str, checkpoint: str | None = None) -> tuple[TrainCon
 
 def kept_checkpoint(cfg: TrainConfig) -> str:
     """What a stopped run left to resume and how, read from disk (the newest intact checkpoint of every
-    seed), in words: 'checkpoint of iteration 4 written in RUN: proxrl resume RUN'."""
+    seed), in words: 'checkpoint written in RUN (iteration 4): proxrl resume RUN'."""
     from proxrl.checkpoint import scan_checkpoints
     from proxrl.rundir import seed_configs
 
@@ -297,7 +297,7 @@ def kept_checkpoint(cfg: TrainConfig) -> str:
         its.append(int(intact[0][1]["meta"]["iteration"]) if intact else 0)
     if min(its) == 0:
         return f"no checkpoint was written before the stop: `proxrl resume {cfg.run_dir}` starts the run over"
-    return f"checkpoint of iteration {min(its)} written in {cfg.run_dir}: proxrl resume {cfg.run_dir}"
+    return f"checkpoint written in {cfg.run_dir} (iteration {min(its)}): proxrl resume {cfg.run_dir}"
 
 
 def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int:

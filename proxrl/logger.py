@@ -16,12 +16,14 @@ same way.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 import os
 import socket
 import struct
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +54,17 @@ def csv_cells(step: int, metrics: dict[str, Any]) -> dict[str, str]:
     return {k: str(_fmt(v)) for k, v in row.items()}
 
 
+@contextlib.contextmanager
+def naming(path: Path) -> Iterator[None]:
+    """An ``OSError`` inside names ``path`` when it names no file (a write to an open file names none)."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
+        raise
+
+
 def _record(data: bytes) -> bytes:
     """One TFRecord: length, its masked CRC-32C, the data, its masked CRC-32C."""
     from tensorboardX.record_writer import masked_crc32c
@@ -78,7 +91,8 @@ class EventWriter:
         self.flush()
 
     def _write(self, event: Any) -> None:
-        self._fh.write(_record(event.SerializeToString()))
+        with naming(self.path):
+            self._fh.write(_record(event.SerializeToString()))
 
     def add_scalars(self, step: int, scalars: dict[str, float]) -> None:
         """One event at ``step`` holding every scalar of ``scalars`` (tag -> value)."""
@@ -90,13 +104,10 @@ class EventWriter:
 
     def flush(self, sync: bool = False) -> None:
         """Hand the written events to the OS (and to the disk with ``sync``)."""
-        try:
+        with naming(self.path):
             self._fh.flush()
             if sync:
                 os.fsync(self._fh.fileno())
-        except OSError as e:
-            e.filename = e.filename or str(self.path)
-            raise
 
     def close(self) -> None:
         try:
@@ -124,29 +135,23 @@ class RunLogger:
 
     def log(self, step: int, metrics: dict[str, Any]) -> None:
         cells = csv_cells(step, metrics)
-        if self.columns is None:
-            self.columns = list(cells)
-            self._writer.writerow(self.columns)
-        self._writer.writerow([cells.get(c, "") for c in self.columns])
-        self._flush_csv()
+        with naming(self.path):
+            if self.columns is None:
+                self.columns = list(cells)
+                self._writer.writerow(self.columns)
+            self._writer.writerow([cells.get(c, "") for c in self.columns])
+            self._fh.flush()
         self.last_row = cells
         if self._tb is not None:
             finite = {k: v for k, v in metrics.items() if isinstance(v, (int, float)) and math.isfinite(v)}
             self._tb.add_scalars(step, finite)
             self._tb.flush()
 
-    def _flush_csv(self, sync: bool = False) -> None:
-        try:
-            self._fh.flush()
-            if sync:
-                os.fsync(self._fh.fileno())
-        except OSError as e:
-            e.filename = e.filename or str(self.path)
-            raise
-
     def sync(self) -> None:
         """Make every row written so far durable (fsync ``metrics.csv`` and the event file)."""
-        self._flush_csv(sync=True)
+        with naming(self.path):
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
         if self._tb is not None:
             self._tb.flush(sync=True)
 
@@ -155,7 +160,8 @@ class RunLogger:
             if self._tb is not None:
                 self._tb.close()
         finally:
-            self._fh.close()
+            with naming(self.path):
+                self._fh.close()
 
 
 def _fmt(v: Any) -> Any:

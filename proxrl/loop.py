@@ -20,6 +20,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 import warnings
@@ -124,13 +125,14 @@ class StopOnSignal:
     Python handler (an update of 100000 epochs): it says on stderr what the signal does, and when the
     main thread has not left the ``with`` block ``grace`` seconds after the second signal, it ends the
     process with exit status 130 (``exit``, :func:`os._exit`: like a SIGKILL, which checkpoints,
-    ``metrics.csv`` and TensorBoard survive). The loop says what it is doing and what is kept through
-    ``doing`` and ``kept``."""
+    ``metrics.csv`` and TensorBoard survive). The loop says what it is doing, what is kept and whether a
+    stop writes a checkpoint through ``doing``, ``kept`` and ``saving``."""
 
-    def __init__(self, grace: float = 2.0, exit: Callable[[int], Any] = os._exit) -> None:
+    def __init__(self, grace: float = 1.0, exit: Callable[[int], Any] = os._exit) -> None:
         self.requested = False
         self.doing = "the start-up and the first iteration"
         self.kept = "no checkpoint has been written yet"
+        self.saving = True  # whether the stop writes a checkpoint (not without a run directory)
         self.grace, self._exit = grace, exit
         self._old: dict[int, Any] = {}
         self._signals = 0
@@ -166,12 +168,13 @@ class StopOnSignal:
                 seen += 1
                 name = signal.Signals(signum).name
                 if seen == 1:
-                    again = f"{name} again stops at once ({self.kept})"
-                    self._say(f"{name}: finishing {self.doing}, then a checkpoint; {again}")
+                    then = ", then a checkpoint" if self.saving else ""
+                    self._say(f"{name}: finishing {self.doing}{then}; {name} again stops at once ({self.kept})")
                 elif seen == 2:
                     self._say(f"second {name}: stopping at once, without finishing {self.doing} ({self.kept})")
                     if not self._left.wait(self.grace):
-                        self._say(f"still inside a compiled call after {self.grace:g} s: exiting now (status 130)")
+                        late = f"not stopped {self.grace:g} s later (inside a compiled call?)"
+                        self._say(f"{late}: exiting now (status 130)")
                         self._exit(130)
                     return
 
@@ -270,10 +273,21 @@ def remove_stale_temps(run_dirs: list[Path]) -> None:
         )
 
 
+def close_loggers(loggers: list[RunLogger], quiet: bool) -> None:
+    """Close every logger; with ``quiet`` (the loop is already failing: a full disk, a signal) a logger's
+    own error on closing is dropped, so that the first error is the one reported."""
+    for lg in loggers:
+        try:
+            lg.close()
+        except OSError:
+            if not quiet:
+                raise
+
+
 def kept_note(run_dir: Path | None, iteration: int) -> str:
     """What a run stopped now leaves on disk, in words, for the messages of :class:`StopOnSignal`."""
     if run_dir is None:
-        return "the run is not saved (no run directory)"
+        return "nothing is saved: the run has no run directory"
     if iteration == 0:
         return f"no checkpoint has been written yet: `proxrl resume {run_dir}` would start it over"
     return f"the checkpoint of iteration {iteration} is kept: `proxrl resume {run_dir}`"
@@ -372,7 +386,7 @@ def _run_loop(
 
     start = time.perf_counter() - elapsed_before
     schedule = CheckpointSchedule(cfg.checkpoint_every, cfg.checkpoint_seconds, start_iteration)
-    stop.kept = kept_note(note_dir if loggers else None, start_iteration)
+    stop.kept, stop.saving = kept_note(note_dir if loggers else None, start_iteration), bool(loggers)
     # the bar's total is the steps the iterations make (total_steps rounded down to whole batches)
     progress = Progress(cfg.num_iterations * cfg.batch_size, cfg.progress, source.global_step, seeds=S)
     interrupted = False
@@ -384,6 +398,7 @@ def _run_loop(
             learner, outs = source.run(learner, first, count)
             elapsed = time.perf_counter() - start
             end = first + count
+            stop.doing = f"the end of iteration {end}"  # its rows, checkpoint, progress line and callback
             last = end == n_iter
             rows = []
             for j, out in enumerate(outs):
@@ -409,8 +424,7 @@ def _run_loop(
                 break
     finally:
         progress.close()
-        for lg in loggers:
-            lg.close()
+        close_loggers(loggers, quiet=sys.exc_info()[0] is not None)
     timing = source.timing()
     results = [
         Result(

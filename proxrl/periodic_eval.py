@@ -90,12 +90,12 @@ class PeriodicEval:
             )
         if self._tensorboard:
             if self._tb is None:
-                from tensorboardX import SummaryWriter
+                from proxrl.logger import EventWriter
 
-                self._tb = SummaryWriter(str(self.run_dir / "tb"), flush_secs=30, filename_suffix=".eval")
-            for k in ("eval/return_mean", "eval/return_std", "eval/length_mean"):
-                if math.isfinite(row[k]):
-                    self._tb.add_scalar(k, row[k], step)
+                self._tb = EventWriter(self.run_dir / "tb", suffix=".eval")  # written and flushed here, no thread
+            keys = ("eval/return_mean", "eval/return_std", "eval/length_mean")
+            self._tb.add_scalars(step, {k: row[k] for k in keys if math.isfinite(row[k])})
+            self._tb.flush()
         return row
 
     def close(self) -> None:

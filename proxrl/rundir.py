@@ -11,7 +11,11 @@ of the run carries the same id in its metadata. Resume:
   renames the newer checkpoints of the run aside (``<name>.superseded-<time>``);
 - refuses a run directory without ``config.json`` unless a checkpoint is named explicitly (then
   ``config.json`` is rewritten from it), and otherwise says what the directory holds and how to
-  start again.
+  start again;
+- starts a run that has ``config.json`` but no checkpoint file at all over from iteration 0
+  (:func:`starts_over`, :func:`start_over`);
+- rewrites the checkpointed iteration's own metrics row from the checkpoint when it is torn or lost
+  (:func:`truncate_metrics`).
 """
 
 from __future__ import annotations

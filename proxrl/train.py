@@ -59,7 +59,11 @@ def train(
     :func:`proxrl.rundir.choose_checkpoints`). ``callback(iteration, metrics)`` runs after
     every iteration (once per seed, with ``metrics["seed"]``, when ``cfg.num_seeds > 1``).
     SIGINT/SIGTERM, at any moment, stop the run after the current iteration with a checkpoint of it
-    (``Result.interrupted``).
+    (``Result.interrupted``); a second one stops it at once, keeping the last checkpoint
+    (:class:`proxrl.loop.StopNow` is raised, or the process exits 130 from inside a long compiled
+    call: :class:`proxrl.loop.StopOnSignal`). A run directory that cannot be written raises
+    :class:`proxrl.checkpoint.StorageError`; ``resume=True`` on a run without any checkpoint starts it
+    over from iteration 0 (:func:`proxrl.rundir.starts_over`).
 
     ``cfg.env_backend == "jax"`` trains fully on the device (:func:`proxrl.ondevice.train_on_device`).
     ``cfg.num_seeds > 1`` trains that many seeds in this process; each seed is a run of its own in

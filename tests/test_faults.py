@@ -245,8 +245,24 @@ def test_a_second_signal_stops_at_once_keeping_the_last_checkpoint(tmp_path, cap
     assert [p.name for p in checkpoint_files(d / "checkpoints")] == ["ckpt_00000002.msgpack"]  # none of iteration 3
     err = capfd.readouterr().err
     name = signal.Signals(sig).name
-    assert f"{name}: finishing iteration 3, then a checkpoint; {name} again stops at once" in err
+    assert f"{name}: finishing the end of iteration 3, then a checkpoint; {name} again stops at once" in err
     assert f"second {name}: stopping at once" in err
+
+
+def test_the_command_says_a_second_signal_stopped_it_in_one_line(tmp_path, monkeypatch, capsys):
+    real = sys.modules["proxrl.train"].train
+    monkeypatch.setattr(
+        sys.modules["proxrl.train"], "train", lambda cfg, cb=None, **kw: real(cfg, _kill_at(1, times=2), **kw)
+    )
+    d = tmp_path / "run"
+    args = ["train", "--run-dir", str(d), "--env", "CartPole-v1", "--total-steps", "256", "--num-envs", "2"]
+    assert main([*args, "--ppo.num-steps", "32", "--checkpoint-every", "1", "--no-progress"]) == 130
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert (
+        f"proxrl: second SIGTERM: stopped at once, without finishing the end of iteration 2; checkpoint written "
+        f"in {d} (iteration 2): proxrl resume {d}" in err
+    )
 
 
 def test_a_second_signal_inside_a_long_compiled_call_ends_the_process(capfd):
