@@ -6,6 +6,7 @@ Tiny CartPole runs (2 envs x 32 steps), in this process except one SIGKILL."""
 import csv
 import errno
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -226,12 +227,15 @@ def test_a_run_dir_without_a_checkpoint_is_started_over_by_resume(tmp_path, caps
     with pytest.raises(_Crash):  # dies like a SIGKILL, before its first checkpoint
         train(_cfg(d, checkpoint_every=50, checkpoint_seconds=0.0), callback=_crash_at(1))
     assert len(_rows(d)) == 2 and not checkpoint_files(d / "checkpoints")
+    config = (d / "config.json").read_text()
     assert main(["resume", str(d)]) == 0
     out, err = capsys.readouterr()
     assert "no checkpoint, starting the run over from iteration 0" in out
     assert "has no checkpoint (the run stopped before its first one" in err and "(2 row(s)) was renamed to" in err
     assert _rows(d) == straight  # the same run as if it had never stopped
     assert len(list(d.glob("metrics.csv.replaced-*"))) == 1  # the old rows are set aside, not deleted
+    assert (d / "config.json").read_text() == config  # the same run, with its run id
+    assert load_checkpoint(_ckpt(d, 4))["meta"]["run_id"] in config
 
 
 # --- a second signal
@@ -322,10 +326,18 @@ def test_read_tensorboard_agrees_with_tensorboard(tmp_path):
     )
 
 
-@pytest.mark.parametrize("damage", ["torn", "lost"])
-def test_a_torn_or_lost_row_of_the_checkpointed_iteration_is_rewritten_from_the_checkpoint(tmp_path, damage):
-    d = tmp_path / "run"
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished 3-iteration run whose only checkpoint is of iteration 3, its last row."""
+    d = tmp_path_factory.mktemp("finished") / "run"
     train(_cfg(d, iterations=3, checkpoint_every=3))
+    return d
+
+
+@pytest.mark.parametrize("damage", ["torn", "lost"])
+def test_a_torn_or_lost_row_of_the_checkpointed_iteration_is_rewritten_from_the_checkpoint(finished, tmp_path, damage):
+    d = tmp_path / "run"
+    shutil.copytree(finished, d)
     path, before = d / "metrics.csv", (d / "metrics.csv").read_bytes()
     last = before.rstrip(b"\r\n").rfind(b"\n") + 1
     path.write_bytes(before[: last + 15] if damage == "torn" else before[:last])  # a kill / a power loss
@@ -383,14 +395,3 @@ def test_nonfinite_help_says_it_does_not_cover_env_values(capsys):
     text = " ".join(capsys.readouterr().out.replace("│", " ").split())
     assert "It covers the model's values only. A NaN/inf observation or reward from the environment always" in text
     assert "skipping an update cannot undo" in text
-
-
-def test_a_start_over_keeps_the_run_and_its_id(tmp_path):
-    d = tmp_path / "run"
-    with pytest.raises(_Crash):
-        train(_cfg(d, checkpoint_every=50, checkpoint_seconds=0.0), callback=_crash_at(0))
-    before = (d / "config.json").read_text()
-    with pytest.warns(UserWarning, match="starting it over"):
-        resume(d)
-    assert (d / "config.json").read_text() == before
-    assert load_checkpoint(_ckpt(d, 4))["meta"]["run_id"] in before
