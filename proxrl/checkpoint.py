@@ -181,13 +181,17 @@ def storage_error(e: OSError, run_dir: Path) -> StorageError:
         intact = []
     if intact:
         path, ck = intact[0]
-        kept = f"kept: the last good checkpoint, {path} (iteration {ck['meta'].get('iteration')}), is intact"
+        kept = f"the last good checkpoint, {path} (iteration {ck['meta'].get('iteration')}), is intact"
         then = f"then continue with `proxrl resume {run_dir}`"
-    else:
+    elif (run_dir / "config.json").exists():
         kept = "no checkpoint had been written yet"
         then = f"then `proxrl resume {run_dir}` starts the run over from iteration 0"
+    else:
+        kept = "nothing of the run had been written yet"
+        then = "then run the same `proxrl train` command again"
     return StorageError(
-        f"cannot write {os.fsdecode(e.filename)}: {reason}; the run stopped. {kept}; {STORAGE_ERRNOS[e.errno]}, {then}",
+        f"cannot write {os.fsdecode(e.filename)}: {reason}; the run stopped and {kept}; "
+        f"{STORAGE_ERRNOS[e.errno]}, {then}",
         e.errno,
     )
 

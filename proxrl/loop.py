@@ -180,15 +180,25 @@ class StopOnSignal:
 
     def __enter__(self) -> StopOnSignal:
         if threading.current_thread() is threading.main_thread():
-            r, w = os.pipe()
-            os.set_blocking(w, False)
-            self._pipe = (r, w)
             for sig in (signal.SIGINT, signal.SIGTERM):
                 self._old[sig] = signal.signal(sig, self._handler)
-            self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
-            self._watcher = threading.Thread(target=self._watch, args=(r,), name="proxrl-signals", daemon=True)
-            self._watcher.start()
+            self._start_watcher()
         return self
+
+    def _start_watcher(self) -> None:
+        """The pipe the signals are written to and the thread that reads it (none where the platform
+        cannot: then a second signal acts only when the main thread runs Python)."""
+        r, w = os.pipe()
+        try:
+            os.set_blocking(w, False)
+            self._old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+        except (OSError, ValueError):  # e.g. Windows wants a socket
+            os.close(r)
+            os.close(w)
+            return
+        self._pipe = (r, w)
+        self._watcher = threading.Thread(target=self._watch, args=(r,), name="proxrl-signals", daemon=True)
+        self._watcher.start()
 
     def __exit__(self, *exc: Any) -> None:
         self._left.set()

@@ -198,6 +198,18 @@ def test_a_full_disk_under_tensorboard_is_one_error_in_the_training_thread(tmp_p
     assert "Exception in thread" not in err and "Traceback" not in err
 
 
+def test_a_storage_error_before_any_checkpoint_says_how_to_start_again(tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    e = OSError(errno.EROFS, os.strerror(errno.EROFS), str(d / "config.json"))
+    assert proxrl.checkpoint.is_storage_error(e, [d]) and not proxrl.checkpoint.is_storage_error(e, [tmp_path / "x"])
+    assert "nothing of the run had been written yet" in str(proxrl.checkpoint.storage_error(e, d))
+    (d / "config.json").write_text("{}")
+    msg = str(proxrl.checkpoint.storage_error(e, d))
+    assert "no checkpoint had been written yet; make the file system writable" in msg
+    assert f"then `proxrl resume {d}` starts the run over from iteration 0" in msg
+
+
 # --- a stop where no checkpoint is written, and a run directory without one
 
 
