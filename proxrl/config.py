@@ -340,9 +340,9 @@ def _number_kind(hint: Any) -> type | None:
     return int if int in args else None
 
 
-def _check_number(name: str, value: Any, kind: type) -> None:
+def _check_number(name: str, value: Any, kind: type, floats: bool = True) -> None:
     """ConfigError unless ``value`` is a ``kind`` that JAX holds: an int within int32 (int64 for
-    :data:`WIDE_INTS`), a float finite within float32, a bool a bool."""
+    :data:`WIDE_INTS`), a float finite within float32 (``floats=False``: a float's type only), a bool a bool."""
     if kind is bool:
         if not isinstance(value, bool):
             raise ConfigError(name, value, "must be true or false")
@@ -354,22 +354,22 @@ def _check_number(name: str, value: Any, kind: type) -> None:
             raise ConfigError(name, value, f"must be an integer in [{-top - 1:,}, {top:,}] ({what})")
     elif isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(name, value, "must be a number")
-    elif not -FLOAT32_MAX <= value <= FLOAT32_MAX:  # also False for NaN
+    elif floats and not -FLOAT32_MAX <= value <= FLOAT32_MAX:  # also False for NaN
         raise ConfigError(name, value, f"must be a finite number of at most {FLOAT32_MAX:.4g} in magnitude (float32)")
 
 
-def check_numbers(obj: Any, prefix: str = "") -> None:
+def check_numbers(obj: Any, prefix: str = "", floats: bool = True) -> None:
     """Check the type and size of every numeric and boolean field of the config dataclass ``obj`` and of
-    the sections it holds, used by the run or not (:func:`_check_number`); each field's own range is
-    checked by :func:`validate`."""
+    the sections it holds, used by the run or not (:func:`_check_number`; ``floats=False``: not yet the floats' sizes);
+    each field's own range is checked by :func:`validate`, between the two."""
     for f in dataclasses.fields(obj):
         name, value, hint = prefix + f.name, getattr(obj, f.name), _field_types(type(obj))[f.name]
         if dataclasses.is_dataclass(value):
-            check_numbers(value, f"{name}.")
+            check_numbers(value, f"{name}.", floats)
             continue
         if isinstance(value, tuple) and value and all(dataclasses.is_dataclass(v) for v in value):
             for i, v in enumerate(value):
-                check_numbers(v, f"{name}[{i}].")
+                check_numbers(v, f"{name}[{i}].", floats)
             continue
         kind = _number_kind(hint)
         if kind is None:
@@ -378,9 +378,9 @@ def check_numbers(obj: Any, prefix: str = "") -> None:
             if not isinstance(value, (tuple, list)):
                 raise ConfigError(name, value, f"must be a tuple of {kind.__name__}s")
             for v in value:
-                _check_number(name, v, kind)
+                _check_number(name, v, kind, floats)
         elif hint is kind or (isinstance(value, int) and not isinstance(value, bool)):
-            _check_number(name, value, kind)  # of a union (env_processes) only the int's size: the rest is its own
+            _check_number(name, value, kind, floats)  # of a union (env_processes) only the int's size
 
 
 def _positive(name: str, value: float, integer: bool = False) -> None:
@@ -506,7 +506,7 @@ def validate(cfg: TrainConfig) -> None:
     import_modules(cfg.imports)
     if not isinstance(cfg.env, str) or not cfg.env:
         raise ConfigError("env", cfg.env, "must be a registered Gymnasium id such as 'Hopper-v5'")
-    check_numbers(cfg)
+    check_numbers(cfg, floats=False)  # types and int sizes first; a float's own range (below) says most
     if not isinstance(cfg.env_kwargs, dict) or not all(isinstance(k, str) for k in cfg.env_kwargs):
         raise ConfigError("env_kwargs", cfg.env_kwargs, "must be a dict of keyword arguments (str keys)")
     if cfg.env_kwargs and cfg.env_backend == "envpool":
@@ -554,6 +554,7 @@ def validate(cfg: TrainConfig) -> None:
             validate_constraint(c, prefix, cfg.update)
         else:
             check_constraint_fields(c, prefix)
+    check_numbers(cfg)  # then what no range covers: float32 sizes, NaN and inf
     check_int32_counts(cfg)
     check_memory(cfg)
     if cfg.env_backend in ("gymnasium", "gymnasium-sync"):  # last: it may import the module of a module:Id

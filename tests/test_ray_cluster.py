@@ -84,13 +84,29 @@ def _kill(pids: list[int]) -> None:
             os.kill(pid, signal.SIGKILL)
 
 
+def _start_head(args: list, env: dict, marker: str) -> int:
+    """``ray start --head`` on a free port; the port. Retried up to 3 times, after killing what a failed try
+    left (another process may take one of the ports Ray opens between our choice and its bind); a last
+    failure shows Ray's own output."""
+    for attempt in range(3):
+        port = _free_port()
+        cmd = [RAY, "start", "--head", f"--port={port}", *args]
+        out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180)
+        if out.returncode == 0:
+            return port
+        _kill(_pids_marked(marker))
+        if attempt == 2:
+            tail = f"{out.stdout[-2000:]}\n{out.stderr[-2000:]}"
+            raise RuntimeError(f"ray start --head failed ({out.returncode}):\n{tail}")
+    raise AssertionError("unreachable")
+
+
 @pytest.fixture
 def cluster():
     if not RAY.exists() or not sys.platform.startswith("linux"):
         pytest.skip("needs the ray command and Linux /proc")
     tag = uuid.uuid4().hex[:8]
     temp = Path(tempfile.mkdtemp(prefix="pxr", dir="/tmp"))  # Ray's socket paths must stay short
-    port = _free_port()
     env = os.environ | {
         "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
         "RAY_USAGE_STATS_ENABLED": "0",
@@ -100,13 +116,8 @@ def cluster():
     }
     common = ["--node-ip-address=127.0.0.1", "--num-cpus=1", "--object-store-memory=80000000", "--disable-usage-stats"]
     try:
-        subprocess.run(
-            [RAY, "start", "--head", f"--port={port}", "--include-dashboard=false", f"--temp-dir={temp}", *common],
-            env=env | {"PROXRL_RAY_NODE": f"head-{tag}"},
-            check=True,
-            capture_output=True,
-            timeout=180,
-        )
+        head = {"PROXRL_RAY_NODE": f"head-{tag}"}
+        port = _start_head(["--include-dashboard=false", f"--temp-dir={temp}", *common], env | head, f"head-{tag}")
         subprocess.run(
             [RAY, "start", f"--address=127.0.0.1:{port}", '--resources={"node2": 1}', *common],
             env=env | {"PROXRL_RAY_NODE": f"node2-{tag}"},
