@@ -130,8 +130,10 @@ def main() -> None:
 
         ptrain.make_vec_env, prollout.act = timed_make_vec_env, timed_act
 
-        # with --run-dir: the metrics row (CSV + TensorBoard) and the checkpoint writes
-        log, save = ptrain.RunLogger.log, ptrain.save_checkpoint
+        # with --run-dir: the metrics row (CSV + TensorBoard) and the checkpoint writes (of proxrl.loop)
+        import proxrl.loop as ploop
+
+        log, save = ploop.RunLogger.log, ploop.save_checkpoint
 
         def timed(f):
             def wrapper(*a, **k):
@@ -142,7 +144,7 @@ def main() -> None:
 
             return wrapper
 
-        ptrain.RunLogger.log, ptrain.save_checkpoint = timed(log), timed(save)
+        ploop.RunLogger.log, ploop.save_checkpoint = timed(log), timed(save)
 
     cfg = TrainConfig(
         env=args.env,

@@ -87,3 +87,16 @@ def test_time_to_return_report_from_run_files(tmp_path):
     with md.with_suffix(".csv").open() as fh:
         summary = list(csv.DictReader(fh))
     assert {(r["threshold"], r["steps"]) for r in summary} == {("1000", "4096"), ("2000", "4096"), ("2500", "4096")}
+
+
+def test_proxrl_runner_with_a_run_dir_times_the_loops_writes(tmp_path):
+    """bench/proxrl_run.py --run-dir patches proxrl.loop's writers (it broke when the loop moved there)."""
+    import subprocess
+
+    root = BENCH.parent
+    cmd = [sys.executable, str(BENCH / "proxrl_run.py"), "--env", "InvertedPendulum-v5", "--num-envs", "2"]
+    cmd += ["--num-steps", "64", "--steps", "256", "--run-dir", "--checkpoint-every", "1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=root, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    record = json.loads(out.stdout.strip().splitlines()[-1])
+    assert record["steps"] == 256 and record["logging_s"] > 0
