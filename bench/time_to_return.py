@@ -5,8 +5,18 @@ reaches 1,000, 2,000 and 2,500, for proxrl PPO, proxrl PC-PPO, SB3 PPO and SBX P
     .venv/bin/python bench/time_to_return.py run --seeds 0 1 2 3 4      # hours: see --max-wall
     .venv/bin/python bench/time_to_return.py render                     # the .md and .png again
 
-Every run is a fresh subprocess, alone on the machine, one at a time, in the order seed 0 of every
+Every run is a fresh subprocess; one driver runs them one at a time, in the order seed 0 of every
 method, then seed 1, ... (so a campaign stopped early still compares the methods on the same seeds).
+proxrl's runs use both cores (``env_processes="auto"``) and should run alone. The peers as measured
+here use one core each (SB3 at 1 torch thread, SBX at 1 XLA thread), so two drivers, one per peer,
+may run side by side on a 2-core machine::
+
+    .venv/bin/python bench/time_to_return.py run --methods 'SB3 PPO' &
+    .venv/bin/python bench/time_to_return.py run --methods 'SBX PPO'; wait
+    .venv/bin/python bench/time_to_return.py render
+
+The report's *ran beside* column names the runs that overlapped each one, and its *steps/s* column
+can be held against the same peer's steps/s in ``results/bench/throughput.md`` (measured alone).
 Each run writes ``OUT/raw/<method>-seed<s>.csv`` as it trains, one row per rollout: wall seconds
 since the run's process started (imports, env creation and JAX/XLA compilation included: what a
 user waits for), env steps, episodes finished so far and the mean return of the last 10 of them;
@@ -342,13 +352,24 @@ def render(out: Path, methods: list[str], seeds: list[int], md: Path, command: s
     caps_txt = "; ".join(f"{st:,} env steps or {wl:,.0f} s" for st, wl in caps) or "none"
     lines += ["", f"Caps per run: {caps_txt} (a run also stops once the last threshold is reached)."]
     lines += ["", "## Runs", ""]
-    lines += ["| method | seed | started | stopped | wall s | env steps | load before | load after |"]
-    lines += ["|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "*steps/s* is the run's env steps over its wall seconds (start-up included); *ran beside* names the "
+        "runs of this campaign whose time overlapped this one's (two drivers run at once, one per core), "
+        "so a reader can tell which runs shared the machine.",
+        "",
+    ]
+    lines += [
+        "| method | seed | started | stopped | wall s | env steps | steps/s | ran beside | load before | load after |"
+    ]
+    lines += ["|---|---|---|---|---|---|---|---|---|---|"]
+    spans = run_spans(done)
     for (m, s), info in sorted(done.items(), key=lambda kv: (methods.index(kv[0][0]), kv[0][1])):
         rows = runs[(m, s)]
+        steps = int(rows[-1]["steps"]) if rows else 0
+        beside = ", ".join(f"{mm} {ss}" for mm, ss in overlapping(spans, (m, s))) or "–"
         lines.append(
             f"| {m} | {s} | {info['started']} | {info['stopped']} | {info['wall_s']:.0f} | "
-            f"{int(rows[-1]['steps']) if rows else 0:,} | "
+            f"{steps:,} | {steps / info['wall_s']:,.0f} | {beside} | "
             f"{info['loadavg_before'][0]:.2f} | {info['loadavg_after'][0]:.2f} |"
         )
     lines += ["", "Versions (each method's venv):", ""]
@@ -361,6 +382,32 @@ def render(out: Path, methods: list[str], seeds: list[int], md: Path, command: s
     print(f"wrote {md}, {md.with_suffix('.csv')} and {md.with_suffix('.png')}")
 
 
+def run_spans(done: dict[tuple[str, int], dict]) -> dict[tuple[str, int], tuple[float, float]]:
+    """Each finished run's (start, end) in seconds since the epoch, from its start time and wall seconds."""
+    fmt = "%Y-%m-%d %H:%M:%S"
+    out = {}
+    for key, info in done.items():
+        t0 = dt.datetime.strptime(info["started"], fmt).timestamp()
+        out[key] = (t0, t0 + float(info["wall_s"]))
+    return out
+
+
+def overlapping(spans: dict[tuple[str, int], tuple[float, float]], key: tuple[str, int]) -> list[tuple[str, int]]:
+    """The other runs whose time overlapped run ``key``'s by more than 1 s (start times have 1 s resolution)."""
+    a0, a1 = spans[key]
+    return sorted(k for k, (b0, b1) in spans.items() if k != key and min(a1, b1) - max(a0, b0) > 1.0)
+
+
+def method_style(method: str) -> tuple[str, str]:
+    """The colour (the project's :func:`proxrl.plotting.method_color`: proxrl PPO blue, PC-PPO red) and
+    line style (peers dashed) of ``method`` in the figure."""
+    from proxrl.plotting import method_color
+
+    lib = METHODS[method][0]
+    name = slug(method).removeprefix("proxrl-")
+    return method_color(name), "-" if lib == "proxrl" else "--"
+
+
 def plot(runs: dict[tuple[str, int], list[dict[str, float]]], methods: list[str], path: Path) -> None:
     import matplotlib
 
@@ -368,8 +415,8 @@ def plot(runs: dict[tuple[str, int], list[dict[str, float]]], methods: list[str]
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 5), dpi=120)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for i, m in enumerate(methods):
+    for m in methods:
+        color, style = method_style(m)
         first = True
         for (mm, _s), rows in sorted(runs.items()):
             if mm != m:
@@ -378,7 +425,7 @@ def plot(runs: dict[tuple[str, int], list[dict[str, float]]], methods: list[str]
             if not pts:
                 continue
             xs, ys = zip(*pts, strict=True)
-            ax.plot(xs, ys, color=colors[i % len(colors)], lw=1.2, alpha=0.8, label=m if first else None)
+            ax.plot(xs, ys, color=color, ls=style, lw=1.2, alpha=0.8, label=m if first else None)
             first = False
     for th in THRESHOLDS:
         ax.axhline(th, color="grey", lw=0.6, ls=":")

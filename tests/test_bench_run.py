@@ -71,7 +71,7 @@ def test_time_to_return_report_from_run_files(tmp_path):
     rows = ttr.read_run(out, "proxrl PPO", 0)
     assert [r["steps"] for r in rows] == [2048, 4096] and rows[1]["mean_last10"] == 3000.0
     assert ttr.first_reach(rows, 1000.0)["steps"] == 4096
-    info = {"started": "t", "stopped": rec.reason, "wall_s": 5.0, "loadavg_before": [0.1] * 3}
+    info = {"started": "2026-12-18 04:00:00", "stopped": rec.reason, "wall_s": 5.0, "loadavg_before": [0.1] * 3}
     info |= {"loadavg_after": [0.2] * 3, "versions": {"proxrl": "0.1.0"}, "max_steps": 10**6, "max_wall": 900.0}
     ttr.run_paths(out, "proxrl PPO", 0)[1].write_text(json.dumps(info))
     # SB3's run of seed 0 is not finished (no .json): pending, and left out of the report
@@ -83,10 +83,27 @@ def test_time_to_return_report_from_run_files(tmp_path):
     text = md.read_text()
     assert "| proxrl PPO | 1 |" in text and "| SB3 PPO | 0 | not run |" in text
     assert "Caps per run: 1,000,000 env steps or 900 s" in text
+    assert "| 4,096 | 819 | – |" in text  # steps/s = 4,096 steps / 5 s; ran beside nothing
     assert md.with_suffix(".png").stat().st_size > 0
     with md.with_suffix(".csv").open() as fh:
         summary = list(csv.DictReader(fh))
     assert {(r["threshold"], r["steps"]) for r in summary} == {("1000", "4096"), ("2000", "4096"), ("2500", "4096")}
+
+
+def test_time_to_return_names_the_runs_that_overlapped():
+    ttr = _load("time_to_return")
+    done = {
+        ("SB3 PPO", 0): {"started": "2026-12-18 04:00:00", "wall_s": 100.0},
+        ("SBX PPO", 0): {"started": "2026-12-18 04:01:00", "wall_s": 100.0},  # overlaps both
+        ("SB3 PPO", 1): {"started": "2026-12-18 04:01:41", "wall_s": 100.0},  # starts as SB3 0 ends
+    }
+    spans = ttr.run_spans(done)
+    assert spans[("SBX PPO", 0)][0] - spans[("SB3 PPO", 0)][0] == 60.0
+    assert ttr.overlapping(spans, ("SB3 PPO", 0)) == [("SBX PPO", 0)]
+    assert ttr.overlapping(spans, ("SBX PPO", 0)) == [("SB3 PPO", 0), ("SB3 PPO", 1)]
+    assert ttr.overlapping(spans, ("SB3 PPO", 1)) == [("SBX PPO", 0)]
+    assert ttr.method_style("proxrl PC-PPO") == ("#d62728", "-")  # the project's PC-PPO red
+    assert ttr.method_style("proxrl PPO")[0] == "#1f77b4" and ttr.method_style("SB3 PPO")[1] == "--"
 
 
 def test_proxrl_runner_with_a_run_dir_times_the_loops_writes(tmp_path):
