@@ -42,6 +42,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from proxrl.errors import ProxrlError
 from proxrl.fast_mujoco import MujocoVectorEnv, env_seeds
 
 __all__ = ["ProcessVectorEnv", "EnvWorkerError", "resolve_env_processes", "auto_env_processes", "AUTO_ENV"]
@@ -74,8 +75,24 @@ def _recv(conn: Connection, spin_s: float = SPIN_S) -> bytes:
     return conn.recv_bytes()
 
 
-class EnvWorkerError(RuntimeError):
-    """A worker process failed: its traceback, or that it exited."""
+class EnvWorkerError(ProxrlError, RuntimeError):
+    """A worker process failed or exited. The message is one line (the worker, and the last line of its
+    traceback); the worker's whole traceback is ``worker_traceback`` and a note of the exception, so
+    ``proxrl --debug`` shows it while ``proxrl`` prints the one line."""
+
+    def __init__(self, message: str, worker_traceback: str | None = None) -> None:
+        super().__init__(message)
+        self.worker_traceback = worker_traceback
+        if worker_traceback:
+            self.add_note("the env worker's traceback:\n" + worker_traceback.rstrip())
+
+
+def _failed(name: str, worker_traceback: str) -> EnvWorkerError:
+    """The error of worker ``name`` whose request failed with ``worker_traceback`` (its last line, the
+    exception, goes in the message)."""
+    lines = [line for line in worker_traceback.strip().splitlines() if line.strip()]
+    last = lines[-1].strip() if lines else "no traceback"
+    return EnvWorkerError(f"{name} failed: {last} (proxrl --debug shows the worker's traceback)", worker_traceback)
 
 
 def _layout(n: int, obs_dim: int, act_dim: int) -> list[tuple[str, tuple[int, ...], str]]:
@@ -205,7 +222,7 @@ class _Worker:
     def reply(self) -> Any:
         kind, value = pickle.loads(self._answer())
         if kind == "error":
-            raise EnvWorkerError(f"{self.name} failed:\n{value}")
+            raise _failed(self.name, value)
         return value
 
     def send(self, msg: bytes) -> None:
@@ -235,7 +252,7 @@ class _Worker:
         msg = self._answer()
         if msg != b"k":
             kind, value = pickle.loads(msg)
-            raise EnvWorkerError(f"{self.name} failed:\n{value}")
+            raise _failed(self.name, value)
 
     def close(self) -> None:
         if self._closed:

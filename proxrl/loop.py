@@ -237,10 +237,22 @@ def check_source(path: Path, meta: dict[str, Any], name: str) -> None:
         )
 
 
-def versions() -> dict[str, str]:
-    import gymnasium
+VERSIONED = ("jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
+"""The packages whose releases a run's numbers depend on (pyproject pins their minor releases)."""
 
-    return {"proxrl": __version__, "jax": jax.__version__, "gymnasium": gymnasium.__version__}
+
+def versions() -> dict[str, str]:
+    """proxrl's version and those of :data:`VERSIONED`, as installed ("not installed" when missing), for the
+    run's ``config.json`` and checkpoints: bit-for-bit reproduction needs the same releases."""
+    from importlib import metadata
+
+    out = {"proxrl": __version__}
+    for name in VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
 
 
 def run_loop(

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 
-from proxrl.env_workers import EnvWorkerError
 from proxrl.envs import EnvError, Normalizer, env_failure
 from proxrl.envstate import get_env_states, set_env_states
 from proxrl.errors import ProxrlError
@@ -29,7 +28,8 @@ class Collector:
     envs, block ``s`` belonging to seed ``s`` with its own normaliser, episodes and step counter,
     and ``policy(params, obs, noise)`` acts for all blocks in one call (params stacked per seed).
     An exception raised inside the environment's reset or step becomes an :class:`EnvError` naming
-    ``env_id`` and the step (an env worker's :class:`~proxrl.env_workers.EnvWorkerError` stays itself).
+    ``env_id`` and the step (an env worker's :class:`~proxrl.env_workers.EnvWorkerError`, a ProxrlError
+    naming the worker, stays itself).
     """
 
     def __init__(
@@ -79,7 +79,7 @@ class Collector:
         E = self.envs_per_member
         try:
             raw, _ = self.envs.reset(seed=[seed + j for seed in seeds for j in range(E)])
-        except (ProxrlError, EnvWorkerError):
+        except ProxrlError:  # EnvWorkerError is one too: it names the worker
             raise
         except Exception as e:  # noqa: BLE001 - raised by the environment's own code
             raise EnvError(env_failure(self.env_id, e, "failed to reset")) from e
@@ -125,7 +125,7 @@ class Collector:
             self.act_buf[t] = a
             try:
                 raw, reward, term, trunc, info = envs.step(np.clip(a, self.low, self.high) if self.continuous else a)
-            except (ProxrlError, EnvWorkerError):
+            except ProxrlError:  # EnvWorkerError is one too: it names the worker
                 raise
             except Exception as e:  # noqa: BLE001 - raised by the environment's own code
                 raise EnvError(env_failure(self.env_id, e, f"failed at step {self.global_step + E:,}")) from e

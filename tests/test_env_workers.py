@@ -10,6 +10,7 @@ from proxrl import fast_mujoco as fm
 from proxrl.env_workers import EnvWorkerError, ProcessVectorEnv
 from proxrl.envs import make_vec_env
 from proxrl.envstate import get_env_states, set_env_states
+from proxrl.errors import ProxrlError
 from proxrl.train import train
 from tests.test_fast_mujoco import _compare
 
@@ -75,9 +76,14 @@ def test_a_dead_worker_is_named_and_close_still_works():
 def test_an_error_in_a_worker_comes_back_with_its_traceback():
     envs = ProcessVectorEnv("Hopper-v5", 4, 2)
     envs.reset(seed=0)
-    with pytest.raises(EnvWorkerError, match="(?s)envs 2-3 .*failed.*KeyError"):
+    with pytest.raises(EnvWorkerError, match="envs 2-3 of Hopper-v5 failed: KeyError") as info:
         envs.set_env_states(get_env_states(envs)[:2] + [{}, {}])  # the workers' states without their fields
     envs.close()
+    err = info.value
+    assert isinstance(err, ProxrlError)  # so `proxrl` prints it as one line, exit 2
+    assert "\n" not in str(err) and "--debug" in str(err)
+    assert "Traceback (most recent call last)" in err.worker_traceback
+    assert any("Traceback" in note for note in err.__notes__)  # shown by --debug's traceback
 
 
 def test_a_failed_step_leaves_no_answer_behind():

@@ -93,6 +93,9 @@ def test_cli_train_writes_run_dir_and_eval_reads_it(tmp_path, capsys):
     assert "done: 1024 steps" in capsys.readouterr().out
     meta = json.loads((run / "config.json").read_text())
     assert meta["config"]["env"] == "InvertedPendulum-v5" and "jax" in meta["versions"]
+    import mujoco
+
+    assert meta["versions"]["mujoco"] == mujoco.__version__  # the simulator's release, which the numbers need
     with open(run / "metrics.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["global_step"]) for r in rows] == [512, 1024]
