@@ -4,9 +4,12 @@ SB3's ``PPO`` against ``proxrl.sb3.PCPPO`` (entropy, squared distance, EMA ancho
     nice -n 19 .venv-torch/bin/python experiments/sb3_replication.py run --out runs/sb3_replication
     .venv-torch/bin/python experiments/sb3_replication.py report --out runs/sb3_replication --results results/sb3
 
-``run`` trains the missing runs one at a time, each in its own process (``nice -n 19``, torch at one
-thread), in the order seed 0 of (HalfCheetah ppo, HalfCheetah pc-ppo, Hopper ppo, Hopper pc-ppo), then
-seed 1, ..., so that whatever has finished is paired by seed. It is resumable: finished runs (a
+``run`` trains the missing runs ``--workers`` at a time (default 1; one core each), each in its own
+process (``nice -n 19``, torch at one thread), started in the order seed 0 of (HalfCheetah ppo,
+HalfCheetah pc-ppo, Hopper ppo, Hopper pc-ppo), then seed 1, ..., so that whatever has finished is
+paired by seed. ``--from-results results/sb3`` first adopts the committed runs as finished (their CSV
+copied into ``--out`` with a ``.done`` marker), which is how a fresh machine continues the study.
+It is resumable: finished runs (a
 ``.done`` marker) are skipped; an unfinished run continues from its last checkpoint (every
 ``--checkpoint-every`` steps: the model with its anchor and k, VecNormalize's statistics, the CSV so
 far). A continued run resets its environments, so it is not bit-identical to an uninterrupted one.
@@ -180,18 +183,53 @@ def plan(seeds: list[int], envs: list[str], algos: list[str]) -> list[tuple[str,
     return [(e, a, s) for s in seeds for e in envs for a in algos]
 
 
+def adopt_finished(out: Path, results: Path, runs: list[tuple[str, str, int]]) -> list[tuple[str, str, int]]:
+    """Copy the committed CSV of each run in ``runs`` that ``results`` holds and ``out`` has not finished
+    into ``out``, with its ``.done`` marker (so a fresh machine's run dir skips what is committed);
+    returns the runs adopted."""
+    adopted = []
+    for env_id, algo, seed in runs:
+        paths = run_paths(out, env_id, algo, seed)
+        committed = run_paths(results, env_id, algo, seed)["csv"]
+        if paths["done"].exists() or not committed.exists():
+            continue
+        paths["csv"].parent.mkdir(parents=True, exist_ok=True)
+        paths["csv"].write_bytes(committed.read_bytes())
+        paths["done"].write_text(json.dumps({"adopted_from": str(committed)}))
+        adopted.append((env_id, algo, seed))
+    return adopted
+
+
+def run_command(args: argparse.Namespace, env_id: str, algo: str, seed: int) -> list[str]:
+    """The ``one`` command of a run (``nice -n 19``, its own process)."""
+    cmd = ["nice", "-n", "19", sys.executable, __file__, "one", "--out", str(args.out), "--env", env_id]
+    cmd += ["--algo", algo, "--seed", str(seed), "--total-steps", str(args.total_steps)]
+    return cmd + ["--checkpoint-every", str(args.checkpoint_every)]
+
+
 def cmd_run(args: argparse.Namespace) -> None:
     out = Path(args.out)
-    for env_id, algo, seed in plan(args.seeds, args.envs, args.algos):
-        if run_paths(out, env_id, algo, seed)["done"].exists():
-            continue
-        cmd = ["nice", "-n", "19", sys.executable, __file__, "one", "--out", str(out), "--env", env_id]
-        cmd += ["--algo", algo, "--seed", str(seed), "--total-steps", str(args.total_steps)]
-        cmd += ["--checkpoint-every", str(args.checkpoint_every)]
-        print(time.strftime("%H:%M:%S"), "start", env_id, algo, seed, flush=True)
-        env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
-        subprocess.run(cmd, check=True, env=env)
-        print(time.strftime("%H:%M:%S"), "done", env_id, algo, seed, flush=True)
+    runs = plan(args.seeds, args.envs, args.algos)
+    if args.from_results:
+        for run in adopt_finished(out, Path(args.from_results), runs):
+            print("adopted", *run, "from", args.from_results, flush=True)
+    todo = [r for r in runs if not run_paths(out, *r)["done"].exists()]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    running: list[tuple[subprocess.Popen, tuple[str, str, int]]] = []
+    failed = []
+    while todo or running:
+        while todo and len(running) < args.workers:  # in plan order, so finished runs stay paired by seed
+            run = todo.pop(0)
+            print(time.strftime("%H:%M:%S"), "start", *run, flush=True)
+            running.append((subprocess.Popen(run_command(args, *run), env=env), run))
+        time.sleep(1.0)
+        for proc, run in [pr for pr in running if pr[0].poll() is not None]:
+            running.remove((proc, run))
+            print(time.strftime("%H:%M:%S"), "done" if proc.returncode == 0 else f"FAILED ({proc.returncode})", *run)
+            if proc.returncode != 0:
+                failed.append(run)
+    if failed:
+        raise SystemExit(f"{len(failed)} run(s) failed: {failed}")
 
 
 def cmd_one(args: argparse.Namespace) -> None:
@@ -386,6 +424,11 @@ def main() -> None:
         p.add_argument("--seeds", type=int, nargs="+", default=list(range(10)))
         p.add_argument("--envs", nargs="+", default=list(ENVS))
         p.add_argument("--algos", nargs="+", default=list(ALGOS))
+        if name == "run":
+            p.add_argument("--workers", type=int, default=1, help="runs at once (one core each: torch at 1 thread)")
+            p.add_argument(
+                "--from-results", default=None, help="adopt the runs this folder holds (e.g. results/sb3) as finished"
+            )
         if name == "one":
             p.add_argument("--env", required=True)
             p.add_argument("--algo", required=True, choices=ALGOS)
