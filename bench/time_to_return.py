@@ -7,16 +7,14 @@ reaches 1,000, 2,000 and 2,500, for proxrl PPO, proxrl PC-PPO, SB3 PPO and SBX P
 
 Every run is a fresh subprocess; one driver runs them one at a time, in the order seed 0 of every
 method, then seed 1, ... (so a campaign stopped early still compares the methods on the same seeds).
-proxrl's runs use both cores (``env_processes="auto"``) and should run alone. The peers as measured
-here use one core each (SB3 at 1 torch thread, SBX at 1 XLA thread), so two drivers, one per peer,
-may run side by side on a 2-core machine::
+Run it alone: on the 2-core development machine two single-core peers side by side (SB3 at 1 torch
+thread beside SBX at 1 XLA thread) halved each other's steps/s (SB3 680 against 1,284 alone): a
+pure-Python loop runs as fast two at once as alone there, but float-heavy work (MuJoCo, matmuls)
+barely gains from the second core (likely two hyperthreads of one physical core), so every run of
+results/bench is alone on the machine. The report's *ran beside* column names any runs that
+overlapped (two drivers at once), and its *steps/s* column can be held against the same
+contender's steps/s in ``results/bench/throughput.md``.
 
-    .venv/bin/python bench/time_to_return.py run --methods 'SB3 PPO' &
-    .venv/bin/python bench/time_to_return.py run --methods 'SBX PPO'; wait
-    .venv/bin/python bench/time_to_return.py render
-
-The report's *ran beside* column names the runs that overlapped each one, and its *steps/s* column
-can be held against the same peer's steps/s in ``results/bench/throughput.md`` (measured alone).
 Each run writes ``OUT/raw/<method>-seed<s>.csv`` as it trains, one row per rollout: wall seconds
 since the run's process started (imports, env creation and JAX/XLA compilation included: what a
 user waits for), env steps, episodes finished so far and the mean return of the last 10 of them;
@@ -354,7 +352,7 @@ def render(out: Path, methods: list[str], seeds: list[int], md: Path, command: s
     lines += ["", "## Runs", ""]
     lines += [
         "*steps/s* is the run's env steps over its wall seconds (start-up included); *ran beside* names the "
-        "runs of this campaign whose time overlapped this one's (two drivers run at once, one per core), "
+        "runs of this campaign whose time overlapped this one's (two drivers run at once; none should), "
         "so a reader can tell which runs shared the machine.",
         "",
     ]
