@@ -238,7 +238,7 @@ def check_source(path: Path, meta: dict[str, Any], name: str) -> None:
 
 
 VERSIONED = ("jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
-"""The packages whose releases a run's numbers depend on (pyproject pins their minor releases)."""
+"""The packages whose releases a run's numbers depend on (pyproject pins the minor releases of all but NumPy)."""
 
 
 def versions() -> dict[str, str]:
