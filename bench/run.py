@@ -258,6 +258,19 @@ def machine_info() -> dict[str, str]:
     }
 
 
+def installed_packages(python: Path) -> list[str]:
+    """``name==version`` of every package in the venv of ``python`` (``importlib.metadata``, sorted), so a
+    later run can tell which release of a dependency changed; [] when that python is missing."""
+    if not python.exists():
+        return []
+    code = (
+        "import importlib.metadata as m\n"
+        "print('\\n'.join(sorted({f\"{d.metadata['Name']}=={d.version}\" for d in m.distributions()})))"
+    )
+    out = subprocess.run([str(python), "-c", code], capture_output=True, text=True, timeout=120)
+    return out.stdout.split() if out.returncode == 0 else []
+
+
 def fmt(x: float | None, digits: int = 0) -> str:
     if x is None or x != x:
         return "n/a"
@@ -378,6 +391,8 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
     for k in ("proxrl", "jax", "torch", "stable_baselines3", "sbx", "jax_sbx", "cleanrl", "gymnasium", "mujoco"):
         label = "jax (SBX venv)" if k == "jax_sbx" else k.replace("_", "-")
         lines.append(f"| {label} | {vers.get(k, 'n/a')} |")
+    if ctx.get("packages"):
+        lines.append("\nEvery package of each venv, with its version: `packages` in throughput.meta.json.")
     for prefix, missing in ctx.get("skipped_peers", {}).items():
         lines.append(f"\n- The {prefix.strip()} rows were left out: `{missing}` had not been run.")
     lines += [
@@ -699,6 +714,10 @@ def main() -> None:
         "code": code,
         "jax_cache": args.jax_cache,
         "skipped_peers": skipped,
+        "packages": {  # every venv's package list: throughput.meta.json holds them, the .md does not
+            name: installed_packages(py)
+            for name, py in ((".venv", Path(sys.executable)), ("bench/.venv-sb3", SB3_PY), ("bench/.venv-sbx", SBX_PY))
+        },
     }
     try:
         campaign(plan, args.rounds, args.timeout, env, pkg, snap_dir, ctx, csv_path, md_path)

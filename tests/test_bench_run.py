@@ -117,3 +117,12 @@ def test_proxrl_runner_with_a_run_dir_times_the_loops_writes(tmp_path):
     assert out.returncode == 0, out.stderr[-2000:]
     record = json.loads(out.stdout.strip().splitlines()[-1])
     assert record["steps"] == 256 and record["logging_s"] > 0
+
+
+def test_run_records_every_package_of_a_venv():
+    import numpy
+
+    run = _load("run")
+    packages = run.installed_packages(Path(sys.executable))
+    assert f"numpy=={numpy.__version__}" in packages and packages == sorted(packages)
+    assert run.installed_packages(Path("/nonexistent/bin/python")) == []
