@@ -208,6 +208,8 @@ def run_command(args: argparse.Namespace, env_id: str, algo: str, seed: int) -> 
 
 
 def cmd_run(args: argparse.Namespace) -> None:
+    if args.workers < 1:
+        raise SystemExit(f"--workers {args.workers} is invalid: it must be at least 1 (runs at once)")
     out = Path(args.out)
     runs = plan(args.seeds, args.envs, args.algos)
     if args.from_results:
