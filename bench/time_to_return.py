@@ -10,10 +10,10 @@ method, then seed 1, ... (so a campaign stopped early still compares the methods
 Run it alone: on the 2-core development machine two single-core peers side by side (SB3 at 1 torch
 thread beside SBX at 1 XLA thread) halved each other's steps/s (SB3 680 against 1,284 alone, at
 04:10 on 2026-12-18; those runs were not kept), though ``bench/cores_probe.py`` found its second
-core a full one for short MuJoCo and matmul jobs an hour later (results/bench/cores.md): what the second core is worth varies
-with the host, so every run of results/bench is alone on the machine. The report's *ran beside*
-column names any runs that overlapped (two drivers at once), and its *steps/s* column can be held
-against the same contender's steps/s in ``results/bench/throughput.md``.
+core a full one for short MuJoCo and matmul jobs an hour later (results/bench/cores.md): what the
+second core is worth varies with the host, so every run of results/bench is alone on the machine.
+The report's *ran beside* column names any runs that overlapped (two drivers at once), and its
+*steps/s* column can be held against the same contender's steps/s in ``results/bench/throughput.md``.
 
 Each run writes ``OUT/raw/<method>-seed<s>.csv`` as it trains, one row per rollout: wall seconds
 since the run's process started (imports, env creation and JAX/XLA compilation included: what a
