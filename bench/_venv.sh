@@ -6,6 +6,10 @@
 # creates bench/NAME (idempotent: returns at once when its python already runs CHECK), installs the
 # pinned CPU wheel of torch FIRST (an unpinned torch pulled in by stable-baselines3 would resolve to a
 # multi-GB CUDA build), then PACKAGE..., then prints the versions of what CHECK imports.
+# Every contender steps the same simulator: the peers get pyproject.toml's MuJoCo pin (tests/test_bench_run.py
+# checks that the two agree). Without it a new MuJoCo release reaches the peers first (4.2.0 on 2026-12-21).
+MUJOCO_PIN="mujoco>=4.1,<4.2"
+
 peer_venv() {
     local name="$1" check="$2"
     shift 2
@@ -16,6 +20,7 @@ peer_venv() {
     # "import a, b as c" -> the modules a and b, each with its __version__
     versions="import importlib; print(' '.join(m + ' ' + getattr(importlib.import_module(m), '__version__', '?') for m in '${check#import }'.replace(' ', '').split(',')))"
     if [[ -x "$venv/bin/python" ]] && "$venv/bin/python" -c "$check" 2>/dev/null; then
+        "$venv/bin/pip" install --quiet "$MUJOCO_PIN"  # a no-op when it holds; moves an older venv onto the pin
         echo "bench/$name already set up: $("$venv/bin/python" -c "$versions")"
         return 0
     fi
@@ -24,6 +29,6 @@ peer_venv() {
     fi
     "$venv/bin/pip" install --quiet --upgrade pip
     "$venv/bin/pip" install torch==2.13.0
-    "$venv/bin/pip" install "$@"
+    "$venv/bin/pip" install "$@" "$MUJOCO_PIN"
     "$venv/bin/python" -c "$versions"
 }

@@ -124,6 +124,7 @@ class _Stop(Exception):
 def one_proxrl(algo: str, seed: int, rec: Recorder) -> dict[str, str]:
     import gymnasium
     import jax
+    import mujoco
 
     import proxrl
     import proxrl.rollout as prollout
@@ -156,6 +157,7 @@ def one_proxrl(algo: str, seed: int, rec: Recorder) -> dict[str, str]:
         "proxrl": proxrl.__version__,
         "jax": jax.__version__,
         "gymnasium": gymnasium.__version__,
+        "mujoco": mujoco.__version__,
         "env_processes": str(env_processes),
     }
 
@@ -188,7 +190,13 @@ def one_sb3(lib: str, seed: int, rec: Recorder) -> dict[str, str]:
     model = PPO("MlpPolicy", "Hopper-v5", seed=seed, verbose=0, **({"device": "cpu"} if lib == "sb3" else {}))
     with contextlib.suppress(_Stop):
         model.learn(total_timesteps=rec.max_steps + 2048, callback=Cb())
-    versions = {"stable_baselines3": stable_baselines3.__version__, "gymnasium": gymnasium.__version__}
+    import mujoco
+
+    versions = {
+        "stable_baselines3": stable_baselines3.__version__,
+        "gymnasium": gymnasium.__version__,
+        "mujoco": mujoco.__version__,
+    }
     if lib == "sbx":
         import jax
         import sbx
