@@ -266,7 +266,20 @@ def cmd_run(args: argparse.Namespace) -> None:
             continue
         info = json.loads(run_paths(args.out, method, seed)[1].read_text())
         print(f"[{i + 1}] {method} seed {seed}: {info['stopped']} after {time.perf_counter() - t:.0f} s", flush=True)
-    render(args.out, args.methods, args.seeds, args.md, args.command)
+    methods, seeds = campaign(args.out, args.methods, args.seeds)
+    render(args.out, methods, seeds, args.md, args.command)
+
+
+def campaign(out: Path, methods: list[str], seeds: list[int]) -> tuple[list[str], list[int]]:
+    """The methods and seeds the report covers after ``run --methods ... --seeds ...``: those asked for, plus
+    every method and seed with a finished run in ``out`` (a run of some methods keeps the others in the report)."""
+    found = {
+        (m, int(p.stem.removeprefix(f"{slug(m)}-seed")))
+        for m in METHODS
+        for p in (out / "raw").glob(f"{slug(m)}-seed*.json")
+    }
+    kept = [m for m in METHODS if m in methods or any(mm == m for mm, _ in found)]
+    return kept, sorted(set(seeds) | {s for _, s in found})
 
 
 def read_run(out: Path, method: str, seed: int) -> list[dict[str, float]]:

@@ -126,3 +126,17 @@ def test_run_records_every_package_of_a_venv():
     packages = run.installed_packages(Path(sys.executable))
     assert f"numpy=={numpy.__version__}" in packages and packages == sorted(packages)
     assert run.installed_packages(Path("/nonexistent/bin/python")) == []
+
+
+def test_time_to_return_run_keeps_every_finished_method_in_the_report(tmp_path):
+    """``run --methods 'SB3 PPO'`` rewrites the report: the proxrl runs already in the folder stay in it."""
+    ttr = _load("time_to_return")
+    out = tmp_path / "out"
+    for method, seed in [("proxrl PPO", 3), ("proxrl PC-PPO", 0), ("SBX PPO", 7)]:
+        csv_path, done = ttr.run_paths(out, method, seed)
+        csv_path.parent.mkdir(parents=True, exist_ok=True)
+        done.write_text("{}")
+    ttr.run_paths(out, "SB3 PPO", 9)[0].write_text("")  # unfinished: no .json, so seed 9 is not added
+    methods, seeds = ttr.campaign(out, ["SB3 PPO"], [0, 1])
+    assert methods == ["proxrl PPO", "proxrl PC-PPO", "SB3 PPO", "SBX PPO"]
+    assert seeds == [0, 1, 3, 7]
