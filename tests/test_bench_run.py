@@ -140,3 +140,16 @@ def test_time_to_return_run_keeps_every_finished_method_in_the_report(tmp_path):
     methods, seeds = ttr.campaign(out, ["SB3 PPO"], [0, 1])
     assert methods == ["proxrl PPO", "proxrl PC-PPO", "SB3 PPO", "SBX PPO"]
     assert seeds == [0, 1, 3, 7]
+
+
+def test_peer_venvs_get_pyprojects_mujoco_pin():
+    """Every contender steps the same simulator: bench/_venv.sh installs the MuJoCo that pyproject.toml allows."""
+    import re
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
+    (pin,) = [d for d in deps if re.match(r"mujoco\b", d)]
+    shell = (root / "bench" / "_venv.sh").read_text()
+    assert f'MUJOCO_PIN="{pin}"' in shell
+    assert '"$venv/bin/pip" install "$@" "$MUJOCO_PIN"' in shell
