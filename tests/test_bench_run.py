@@ -153,3 +153,16 @@ def test_peer_venvs_get_pyprojects_mujoco_pin():
     shell = (root / "bench" / "_venv.sh").read_text()
     assert f'MUJOCO_PIN="{pin}"' in shell
     assert '"$venv/bin/pip" install "$@" "$MUJOCO_PIN"' in shell
+
+
+def test_one_million_times_the_users_command(tmp_path):
+    """bench/one_million.py runs ``proxrl train`` and reports its steps and times (here 2 iterations of PPO)."""
+    import subprocess
+
+    out = tmp_path / "one_million.md"
+    cmd = [sys.executable, str(BENCH / "one_million.py"), "--algos", "ppo", "--total-steps", "4096", "--out", str(out)]
+    subprocess.run(cmd, check=True, capture_output=True, text=True)
+    row = [line for line in out.read_text().splitlines() if line.startswith("| ppo |")]
+    assert len(row) == 1 and row[0].startswith("| ppo | 4,096 |")
+    wall, loop = (float(c) for c in row[0].split("|")[3:5])
+    assert 0 < loop < wall
