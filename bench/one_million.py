@@ -7,7 +7,10 @@ default: 1M steps, ``env_processes="auto"``, a run directory with metrics, Tenso
 for PPO and then PC-PPO (the README's main job), each in a fresh process, one at a time, and reports
 the process's wall seconds (imports, env creation and compilation included), the training loop's
 seconds (``time`` of the last metrics row), the steady steps/s of the loop and the 1-minute load
-average before. The run directories are removed afterwards. Run it alone on the machine.
+average before, and whether the run kept its env worker process (``env_processes="auto"`` gives a lone run 2
+here; the trainer moves the worker's envs into its own process, for good, when two windows of 256 steps
+in a row waited longer for the worker than they stepped their own envs). The run directories are
+removed afterwards. Run it alone on the machine.
 """
 
 from __future__ import annotations
@@ -34,16 +37,53 @@ def one(algo: str, proxrl_bin: Path, total_steps: int | None = None) -> dict[str
         cmd += ["--no-progress"] + ([] if total_steps is None else ["--total-steps", str(total_steps)])
         load = os.getloadavg()[0]
         t = time.perf_counter()
-        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        proc = subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         wall = time.perf_counter() - t
+        sys.stderr.write(proc.stderr)
+        # the starved-worker check (proxrl.env_workers) moved the worker's envs into the trainer's process
+        moved = "got no core of its own" in proc.stderr
         with (tmp / "run" / "metrics.csv").open(newline="") as fh:
             rows = list(csv.DictReader(fh))
         steps, loop = int(float(rows[-1]["global_step"])), float(rows[-1]["time"])
         first_steps, first_time = int(float(rows[0]["global_step"])), float(rows[0]["time"])
         steady = (steps - first_steps) / (loop - first_time)
-        return {"algo": algo, "steps": steps, "wall_s": wall, "loop_s": loop, "steady_sps": steady, "load1": load}
+        return {
+            "algo": algo,
+            "steps": steps,
+            "wall_s": wall,
+            "loop_s": loop,
+            "steady_sps": steady,
+            "load1": load,
+            "worker": "given up (no core)" if moved else "kept",
+        }
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+FIELDS = ["started", "commit", "algo", "steps", "wall_s", "loop_s", "steady_sps", "worker", "load1"]
+
+
+def report(rows: list[dict]) -> str:
+    """The markdown table of every run in ``rows`` (one_million.csv: each invocation adds its runs)."""
+    lines = [
+        "# 1M Hopper-v5 steps by default, end to end",
+        "",
+        "Command: `.venv/bin/python bench/one_million.py` (each invocation adds its runs to one_million.csv and"
+        " rewrites this table from it). Each row is `proxrl train --env Hopper-v5 --algo ALGO --run-dir TMP"
+        ' --no-progress` with every other setting at its default (1M steps, `env_processes="auto"`, a run'
+        " directory with metrics, TensorBoard and checkpoints), one at a time in a fresh process, on this"
+        f" {os.cpu_count()}-core machine.",
+        "",
+        "| started | commit | algo | env steps | process wall s (imports, setup, compile included) | "
+        "training loop s | steady steps/s (after iteration 1) | env worker process | load before |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['started']} | {r['commit']} | {r['algo']} | {int(r['steps']):,} | {float(r['wall_s']):.1f} | "
+            f"{float(r['loop_s']):.1f} | {float(r['steady_sps']):,.0f} | {r['worker']} | {float(r['load1']):.2f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -54,30 +94,20 @@ def main() -> None:
     args = p.parse_args()
     proxrl_bin = Path(sys.executable).with_name("proxrl")
     started = dt.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
-    results = []
+    results: list[dict] = []
     for algo in args.algos:
         r = one(algo, proxrl_bin, args.total_steps)
         print(f"{algo}: {r['steps']:,} steps, process {r['wall_s']:.0f} s, loop {r['loop_s']:.0f} s", flush=True)
         results.append(r)
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    lines = [
-        "# 1M Hopper-v5 steps by default, end to end",
-        "",
-        f"Command: `.venv/bin/python bench/one_million.py` (commit {commit.stdout.strip() or '?'}), started {started}"
-        f" (machine clock); {os.cpu_count()} cores. Each row is `proxrl train --env Hopper-v5 --algo ALGO --run-dir"
-        ' TMP --no-progress` with every other setting at its default (1M steps, `env_processes="auto"`, a run'
-        " directory with metrics, TensorBoard and checkpoints), one at a time in a fresh process.",
-        "",
-        "| algo | env steps | process wall s (imports, setup, compile included) | training loop s | "
-        "steady steps/s (after iteration 1) | load before |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in results:
-        lines.append(
-            f"| {r['algo']} | {r['steps']:,} | {r['wall_s']:.1f} | {r['loop_s']:.1f} | {r['steady_sps']:,.0f} | "
-            f"{r['load1']:.2f} |"
-        )
-    args.out.write_text("\n".join(lines) + "\n")
+    history = args.out.with_suffix(".csv")
+    old = list(csv.DictReader(history.open(newline=""))) if history.exists() else []
+    new = [{"started": started, "commit": commit.stdout.strip() or "?"} | r for r in results]
+    with history.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(old + new)
+    args.out.write_text(report(old + new))
     print(f"wrote {args.out}")
 
 

@@ -162,7 +162,9 @@ def test_one_million_times_the_users_command(tmp_path):
     out = tmp_path / "one_million.md"
     cmd = [sys.executable, str(BENCH / "one_million.py"), "--algos", "ppo", "--total-steps", "4096", "--out", str(out)]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
-    row = [line for line in out.read_text().splitlines() if line.startswith("| ppo |")]
-    assert len(row) == 1 and row[0].startswith("| ppo | 4,096 |")
-    wall, loop = (float(c) for c in row[0].split("|")[3:5])
-    assert 0 < loop < wall
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in out.read_text().splitlines() if "| ppo |" in line]
+    assert len(rows) == 1 and rows[0][3] == "4,096"
+    wall, loop = float(rows[0][4]), float(rows[0][5])
+    assert 0 < loop < wall and rows[0][7] in ("kept", "given up (no core)")
+    subprocess.run(cmd, check=True, capture_output=True, text=True)  # a second invocation adds its run
+    assert len(list(csv.DictReader(out.with_suffix(".csv").open()))) == 2
