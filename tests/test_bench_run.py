@@ -160,11 +160,13 @@ def test_one_million_times_the_users_command(tmp_path):
     import subprocess
 
     out = tmp_path / "one_million.md"
+    old = "2026-12-21 13:00:02,c50ae5d,ppo,999424,107.1,100.3,10046,kept,1.57\n"
+    out.with_suffix(".csv").write_text(",".join(_load("one_million").FIELDS) + "\n" + old)
     cmd = [sys.executable, str(BENCH / "one_million.py"), "--algos", "ppo", "--total-steps", "4096", "--out", str(out)]
     subprocess.run(cmd, check=True, capture_output=True, text=True)
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in out.read_text().splitlines() if "| ppo |" in line]
-    assert len(rows) == 1 and rows[0][3] == "4,096"
-    wall, loop = float(rows[0][4]), float(rows[0][5])
-    assert 0 < loop < wall and rows[0][7] in ("kept", "given up (no core)")
-    subprocess.run(cmd, check=True, capture_output=True, text=True)  # a second invocation adds its run
-    assert len(list(csv.DictReader(out.with_suffix(".csv").open()))) == 2
+    assert len(rows) == 2 and rows[0][3] == "999,424" and rows[1][3] == "4,096"  # the earlier run, then this one
+    wall, loop = float(rows[1][4]), float(rows[1][5])
+    assert 0 < loop < wall and rows[1][7] in ("kept", "given up (no core)")
+    history = list(csv.DictReader(out.with_suffix(".csv").open()))
+    assert len(history) == 2 and history[0]["started"] == "2026-12-21 13:00:02"  # the earlier run is kept

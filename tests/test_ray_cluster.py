@@ -13,6 +13,7 @@ this test started are ever killed.
 import contextlib
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -110,6 +111,9 @@ def cluster():
     env = os.environ | {
         "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
         "RAY_USAGE_STATS_ENABLED": "0",
+        # Ray >= 2.59 turns token authentication on for the clusters `ray start --head` makes: every node and
+        # the driver get the same token, as docs/sweeps.md tells a user to do
+        "RAY_AUTH_TOKEN": secrets.token_hex(32),
         "RAY_health_check_period_ms": "1000",
         "RAY_health_check_timeout_ms": "2000",
         "RAY_health_check_failure_threshold": "5",
@@ -199,3 +203,24 @@ def test_a_sweep_through_ray_address_survives_losing_a_node(cluster, tmp_path):
         f"\nnode 2 lost with {run_dir.name} at its checkpoint {at_kill}/{ITERATIONS}; {len(results)} results, one per "
         f"trial: " + ", ".join(f"{Path(r['run_dir']).name} {r['status']} on node {r['node_id'][:6]}" for r in results)
     )
+
+
+def test_a_cluster_that_wants_a_token_is_one_line_naming_the_fix():
+    """Ray >= 2.59 clusters use token authentication: a driver without the token gets proxrl's one-line error."""
+    import types
+
+    from proxrl.errors import ProxrlError
+    from proxrl.experiments.ray_backend import _connect
+
+    class AuthenticationError(Exception):
+        pass
+
+    def init(**kwargs):
+        raise AuthenticationError("InvalidAuthToken: Authentication token is missing or incorrect")
+
+    fake = types.SimpleNamespace(init=init, exceptions=types.SimpleNamespace(AuthenticationError=AuthenticationError))
+    with pytest.raises(ProxrlError, match=r"--ray-address 10\.0\.0\.1:6379: .*token.*ray get-auth-token"):
+        _connect(fake, "10.0.0.1:6379")
+    other = types.SimpleNamespace(init=lambda **kw: (_ for _ in ()).throw(ConnectionError("refused")), exceptions=None)
+    with pytest.raises(ConnectionError):  # any other failure stays Ray's own
+        _connect(other, "10.0.0.1:6379")

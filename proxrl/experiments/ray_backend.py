@@ -21,9 +21,24 @@ from pathlib import Path
 from typing import Any
 
 from proxrl.config import from_dict, to_dict
+from proxrl.errors import ProxrlError
 from proxrl.experiments.runset import Unit, _run_one
 
 __all__ = ["run_units_ray"]
+
+
+def _connect(ray: Any, address: str) -> None:
+    """``ray.init(address=...)``; a cluster with token authentication (Ray's default for clusters it starts
+    since 2.59) that this process has no token for is one line naming ``--ray-address`` and the fix."""
+    auth_error = getattr(getattr(ray, "exceptions", None), "AuthenticationError", ())
+    try:
+        ray.init(address=address, include_dashboard=False, log_to_driver=False)
+    except auth_error as e:
+        raise ProxrlError(
+            f"--ray-address {address}: the Ray cluster uses token authentication and this process has no valid "
+            "token: copy the output of `ray get-auth-token` on the head node to ~/.ray/auth_token here (or set "
+            "RAY_AUTH_TOKEN / RAY_AUTH_TOKEN_PATH), as every node of the cluster needs it (docs/sweeps.md)"
+        ) from e
 
 
 def _trial(config: dict[str, Any]) -> dict[str, Any]:
@@ -61,7 +76,7 @@ def run_units_ray(
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called", category=RuntimeWarning)
             if address:
-                ray.init(address=address, include_dashboard=False, log_to_driver=False)
+                _connect(ray, address)
             else:
                 ray.init(
                     _node_ip_address="127.0.0.1",
