@@ -1,8 +1,9 @@
 """Capture and restore the state of the environments, so that resumed training is bit-identical.
 
-Supported: MuJoCo envs (the full integration state: qpos, qvel, act, warm-start, time, ctrl ...)
-and classic-control envs (their ``state`` array and episode flags); for every env also the
-time-limit step counter and the env's NumPy RNG state. Other environments cannot be captured:
+Supported: MuJoCo envs (the full integration state: qpos, qvel, act, warm-start, time, ctrl ...,
+and the body kinematics of :data:`KINEMATICS`, see there) and classic-control envs (their ``state``
+array and episode flags); for every env also the time-limit step counter and the env's NumPy RNG
+state. Other environments cannot be captured:
 resume then resets them (with one warning).
 """
 
@@ -12,7 +13,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["get_env_states", "set_env_states"]
+__all__ = ["get_env_states", "set_env_states", "KINEMATICS"]
+
+# mjData's position-dependent arrays that an env may read *before* its next mj_step. After mj_step
+# they hold the kinematics of the positions before that step's integration (mj_step computes them
+# first, then integrates qpos), so mj_forward on the restored qpos would give other values: Gymnasium's
+# Ant reads its torso's ``xpos`` and Humanoid its mass centre from ``xipos`` before stepping, and a
+# restored twin then differed from the original in the first reward after the copy. They are saved
+# and written back after mj_forward.
+KINEMATICS = ("xpos", "xquat", "xmat", "xipos", "ximat", "geom_xpos", "geom_xmat", "site_xpos", "site_xmat")
 
 
 def _time_limit(env: Any) -> Any:
@@ -35,6 +44,7 @@ def _get_one(env: Any) -> dict[str, Any] | None:
         buf = np.empty(mujoco.mj_stateSize(u.model, spec), np.float64)
         mujoco.mj_getState(u.model, u.data, buf, spec)
         state["mujoco"] = buf.tolist()
+        state["kinematics"] = {k: getattr(u.data, k).tolist() for k in KINEMATICS}
         return state
     if hasattr(u, "state"):
         s = u.state
@@ -58,6 +68,8 @@ def _set_one(env: Any, state: dict[str, Any]) -> None:
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         mujoco.mj_setState(u.model, u.data, np.asarray(state["mujoco"], np.float64), spec)
         mujoco.mj_forward(u.model, u.data)
+        for k, v in state.get("kinematics", {}).items():  # absent in checkpoints written before 2026-12-21
+            getattr(u.data, k)[...] = np.asarray(v, np.float64).reshape(getattr(u.data, k).shape)
     else:
         s = state["classic"]
         if s is not None:

@@ -128,6 +128,27 @@ def test_env_state_capture_restores_the_same_future():
     envs.close()
 
 
+@pytest.mark.parametrize("env_id", ["Ant-v5", "Humanoid-v5", "Hopper-v5"])
+def test_a_twin_given_the_state_mid_episode_steps_like_the_original(env_id):
+    # another env object (another process, a resumed run) receives the state after 30 steps: every
+    # output of the next 30 steps equals the original's. Ant reads its torso's xpos and Humanoid its
+    # mass centre (xipos) before each step; with only mj_forward on the restored qpos the first reward
+    # after the copy differed (the kinematics after mj_step are those before its integration)
+    a, b = _sync(env_id, 2), _sync(env_id, 2)
+    a.reset(seed=[1, 2])
+    b.reset(seed=[5, 6])
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-0.4, 0.4, a.action_space.shape).astype(np.float32) for _ in range(60)]
+    for t in range(30):
+        a.step(actions[t])
+    set_env_states(b, get_env_states(a))
+    for t in range(30, 60):
+        for x, y in zip(a.step(actions[t])[:4], b.step(actions[t])[:4], strict=True):
+            assert np.array_equal(x, y), (env_id, t)
+    a.close()
+    b.close()
+
+
 def test_training_is_bit_identical_with_either_step():
     def run(backend, processes=1):
         cfg = TrainConfig(
