@@ -8,9 +8,10 @@ for PPO and then PC-PPO (the README's main job), each in a fresh process, one at
 the process's wall seconds (imports, env creation and compilation included), the training loop's
 seconds (``time`` of the last metrics row), the steady steps/s of the loop and the 1-minute load
 average before, and whether the run kept its env worker process (``env_processes="auto"`` gives a lone run 2
-here; the trainer moves the worker's envs into its own process, for good, when two windows of 256 steps
-in a row waited longer for the worker than they stepped their own envs). The run directories are
-removed afterwards. Run it alone on the machine.
+here; the trainer moves the worker's envs into its own process when two windows of 256 steps in a row
+waited longer for the worker than they stepped their own envs, and gives them back after 16 windows or
+more: proxrl.env_workers; until 2026-12-21 it kept them for good, the rows "given up" of that time).
+The run directories are removed afterwards. Run it alone on the machine.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def one(algo: str, proxrl_bin: Path, total_steps: int | None = None) -> dict[str
             "loop_s": loop,
             "steady_sps": steady,
             "load1": load,
-            "worker": "given up (no core)" if moved else "kept",
+            "worker": "relieved for a while (no core)" if moved else "kept",
         }
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -223,8 +223,10 @@ def main() -> None:
         "peak_rss_mib": peak_rss_mib(),
         "loadavg_before": load_before,
         "proxrl_file": proxrl.__file__,
-        # the env worker was starved (no free core) and its envs moved into the trainer mid-run
+        # the env worker was starved (no free core) and its envs moved into the trainer mid-run (and
+        # back to the worker later: proxrl.env_workers.RETRY_WINDOWS), how often
         "env_moved_here": bool(made and getattr(made[0], "moved_here", False)),
+        "env_moves_here": int(getattr(made[0], "moves_here", 0)) if made else 0,
         "versions": {
             "proxrl": proxrl.__version__,
             "jax": jax.__version__,

@@ -117,6 +117,7 @@ CSV_FIELDS = [
     "episodes",
     "proxrl_src",
     "env_moved_here",
+    "env_moves_here",
     "error",
 ]
 
@@ -299,7 +300,7 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
     """Rows of :func:`write_csv` with numbers and booleans restored."""
 
     text = ("contender", "started", "error", "proxrl_src")
-    ints = ("round", "order", "returncode", "steps", "episodes")
+    ints = ("round", "order", "returncode", "steps", "episodes", "env_moves_here")
 
     def conv(k: str, v: str) -> Any:
         if k in text:
@@ -571,12 +572,16 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
             r = [x for x in rows if x["round"] == rd and x["contender"] == n]
             cells.append(f"{r[0]['load1_before']:.2f}" + ("" if r[0]["ok"] else " (failed)") if r else "")
         lines.append(f"| {rd} | " + " | ".join(cells) + " |")
-    moved = [f"round {r['round']} {r['contender']}" for r in ok if r.get("env_moved_here")]
+    moved = [
+        f"round {r['round']} {r['contender']}" + (f" ({r['env_moves_here']}x)" if r.get("env_moves_here") else "")
+        for r in ok
+        if r.get("env_moved_here")
+    ]
     if moved:
         lines += [
             "",
-            "**Env worker given up** (no free core: the trainer waited longer for the worker than it stepped its "
-            "own envs, so every env moved into the trainer mid-run, same numbers): " + "; ".join(moved) + ".",
+            "**Env worker relieved** (no free core: the trainer waited longer for the worker than it stepped its "
+            "own envs, so every env moved into the trainer for a while, same numbers): " + "; ".join(moved) + ".",
         ]
     failed = [r for r in rows if not r["ok"]]
     if failed:

@@ -64,6 +64,12 @@ SPIN_S = 0.002  # how long a waiting side polls before it blocks (a blocked proc
 # in a row of waiting longer mean the workers get no core of their own
 WATCH_STEPS = 256
 WATCH_STRIKES = 2
+# after a move here the workers wait, idle, and get their envs back after RETRY_WINDOWS windows of
+# WATCH_STEPS steps; a move here again within RETRY_WINDOWS windows of a move back doubles the wait,
+# up to RETRY_MAX_WINDOWS (a machine that stays busy then pays 2 starved windows in every 258 or
+# more), and a move back that lasted longer starts the doubling over
+RETRY_WINDOWS = 16
+RETRY_MAX_WINDOWS = 256
 
 
 def _recv(conn: Connection, spin_s: float = SPIN_S) -> bytes:
@@ -300,7 +306,9 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         """``fallback``: when the workers are starved of CPU (the machine has no free core: waiting for
         them takes longer than stepping this process's slice, :data:`WATCH_STRIKES` windows of
         :data:`WATCH_STEPS` steps in a row), move every env into this process (:meth:`move_here`, the
-        same outputs) and warn; the workers are then closed for good."""
+        same outputs; a warning the first time), and give the workers their envs back
+        (:meth:`move_back`) after :data:`RETRY_WINDOWS` windows, or more if they were starved again at
+        once (see :data:`RETRY_MAX_WINDOWS`). ``moves_here`` and ``moves_back`` count the moves."""
         if not 2 <= processes <= num_envs:
             raise ValueError(f"processes must be in [2, num_envs={num_envs}], got {processes}")
         if os.name != "posix":
@@ -325,12 +333,22 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         except BaseException:
             self.close()
             raise
-        self._n0 = bounds[1]
+        self._n0 = self._n_slice = bounds[1]
         self._env_id, self._kwargs = env_id, kwargs
+        self._slice = self.local  # slice 0's envs; self.local is self._all while every env is here
+        self._all: MujocoVectorEnv | None = None  # every env, made at the first move here
+        self._idle: list[_Worker] = []  # the workers while their envs are stepped here
         self._watch = fallback
         self._local_s = self._wait_s = 0.0
         self._watched = self._strikes = 0
-        self.moved_here = False  # True once the workers' envs were moved into this process
+        self._retry = RETRY_WINDOWS  # windows all here before the next move back
+        self._windows = 0  # windows since the last move (here or back)
+        self.moves_here = self.moves_back = 0
+
+    @property
+    def moved_here(self) -> bool:
+        """True once the workers' envs have been moved into this process (they may be back since)."""
+        return self.moves_here > 0
 
     @property
     def envs(self) -> list[gym.Env]:
@@ -378,6 +396,8 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
             info = {"final_obs": final, "_final_obs": done}
         if self._watch and self.workers:
             self._check_starved(done_here[0] - t0, t1 - done_here[0])
+        elif self._idle:
+            self._count_here()
         return obs, reward, terminated, truncated, info
 
     def _check_starved(self, local_s: float, wait_s: float) -> None:
@@ -391,18 +411,34 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         local_ms, wait_ms = 1e3 * self._local_s / self._watched, 1e3 * self._wait_s / self._watched
         self._local_s = self._wait_s = 0.0
         self._watched = 0
-        if self._strikes >= WATCH_STRIKES and self.move_here():
+        self._windows += 1
+        if self._strikes < WATCH_STRIKES:
+            return
+        again_at_once = self.moves_back > 0 and self._windows <= RETRY_WINDOWS
+        self._retry = min(2 * self._retry, RETRY_MAX_WINDOWS) if again_at_once else RETRY_WINDOWS
+        if self.move_here() and self.moves_here == 1:
             warnings.warn(
                 f"the env worker process got no core of its own (waiting for it took {wait_ms:.2f} ms per step, "
                 f"stepping the envs here {local_ms:.2f} ms): all {self.num_envs} envs are stepped in this process "
-                "from now on (the same numbers; set env_processes=1 on a busy machine)",
+                f"for now, and the worker gets its envs back after {self._retry * WATCH_STEPS} steps to try "
+                "again (the same numbers either way; set env_processes=1 on a busy machine)",
                 RuntimeWarning,
                 stacklevel=3,
             )
 
+    def _count_here(self) -> None:
+        """Count one step with every env here; move the envs back to the workers when the wait is over."""
+        self._watched += 1
+        if self._watched >= WATCH_STEPS:
+            self._watched = 0
+            self._windows += 1
+            if self._windows >= self._retry:
+                self.move_back()
+
     def move_here(self) -> bool:
         """Move every worker's envs into this process (their states copied exactly: the outputs do not
-        change) and close the workers; False, and nothing changed, when a state cannot be captured."""
+        change); the workers wait, idle, for :meth:`move_back`. False, and nothing changed, when a state
+        cannot be captured (the starved check is then off)."""
         from proxrl.envstate import set_env_states
 
         if not self.workers:
@@ -411,15 +447,34 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         if states is None:
             self._watch = False
             return False
-        envs = MujocoVectorEnv(self._env_id, self.num_envs, **self._kwargs)
-        envs.reset(seed=list(range(self.num_envs)))  # Gymnasium steps only reset envs; the states replace it
-        set_env_states(envs, states)
-        for w in self.workers:
-            w.close()
-        self.local.close()
-        self.local, self.workers, self._n0 = envs, [], self.num_envs
-        self.moved_here = True
+        if self._all is None:
+            self._all = MujocoVectorEnv(self._env_id, self.num_envs, **self._kwargs)
+            self._all.reset(seed=list(range(self.num_envs)))  # Gymnasium steps only reset envs; states replace it
+        set_env_states(self._all, states)
+        self.local, self._idle, self.workers, self._n0 = self._all, self.workers, [], self.num_envs
+        self.moves_here += 1
+        self._restart_watch()
         return True
+
+    def move_back(self) -> bool:
+        """Give the idle workers their envs back (states copied exactly); False if they are not idle."""
+        from proxrl.envstate import get_env_states, set_env_states
+
+        if not self._idle or self._all is None:
+            return False
+        states = get_env_states(self._all)
+        assert states is not None  # captured at the move here, so capturable
+        for w in self._idle:
+            w.call("set_states", states[w.lo : w.hi])
+        set_env_states(self._slice, states[: self._n_slice])
+        self.local, self.workers, self._idle, self._n0 = self._slice, self._idle, [], self._n_slice
+        self.moves_back += 1
+        self._restart_watch()
+        return True
+
+    def _restart_watch(self) -> None:
+        self._local_s = self._wait_s = 0.0
+        self._watched = self._strikes = self._windows = 0
 
     def get_env_states(self) -> list[dict[str, Any]] | None:
         """:func:`proxrl.envstate.get_env_states` of every slice, in env order (``None`` if any is)."""
@@ -439,10 +494,11 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
             w.call("set_states", states[w.lo : w.hi])
 
     def close(self, **kwargs: Any) -> None:
-        for w in getattr(self, "workers", []):
+        for w in [*getattr(self, "workers", []), *getattr(self, "_idle", [])]:
             w.close()
-        if hasattr(self, "local"):
-            self.local.close()
+        here = (getattr(self, k, None) for k in ("local", "_slice", "_all"))
+        for envs in {id(e): e for e in here if e is not None}.values():
+            envs.close()
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):  # at interpreter shutdown modules may be gone

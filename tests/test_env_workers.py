@@ -219,48 +219,109 @@ def test_config_json_records_the_env_processes_used(tmp_path, monkeypatch):
     assert result.config.env_processes == 2
 
 
-def test_moving_the_workers_envs_here_mid_episode_is_bit_identical():
-    # after 150 of 300 steps every env moves into this process (states copied): outputs as SyncVectorEnv's
+def test_moving_the_workers_envs_here_and_back_mid_episode_is_bit_identical():
+    # at step 100 every env moves into this process, at step 200 the workers' envs go back to them
+    # (states copied both ways): every output of the 300 steps equals SyncVectorEnv's
     class Moving(ProcessVectorEnv):
         steps = 0
 
         def step(self, actions):
             out = super().step(actions)
             self.steps += 1
-            if self.steps == 150:
+            if self.steps == 100:
                 procs = [w.proc for w in self.workers]
                 assert self.move_here() and self.moved_here and not self.workers and len(self.envs) == 5
-                assert all(p.wait(timeout=10) == 0 for p in procs)
+                assert all(p.poll() is None for p in procs)  # idle, not closed
+            if self.steps == 200:
+                assert self.move_back() and len(self.workers) == 2 and len(self.envs) == 2
+                assert not self.move_back()  # nothing idle now
             return out
 
-    n_term, n_trunc = _compare(
-        "Hopper-v5", 300, n=5, scale=1.0, make=lambda e, n, **k: Moving(e, n, 2, **k), max_episode_steps=20
-    )
+    made = []
+
+    def make(e, n, **k):
+        made.append(Moving(e, n, 3, **k))
+        return made[-1]
+
+    n_term, n_trunc = _compare("Hopper-v5", 300, n=5, scale=1.0, make=make, max_episode_steps=20)
     assert n_term > 0 and n_trunc > 0
+    assert (made[0].moves_here, made[0].moves_back) == (1, 1)
+    procs = [w.proc for w in made[0].workers]
+    made[0].close()
+    assert all(p.wait(timeout=10) == 0 for p in procs)
 
 
-def test_starved_workers_are_given_up_with_a_warning(monkeypatch):
+def test_starved_workers_are_relieved_with_a_warning_and_tried_again(monkeypatch):
     import proxrl.env_workers as ew
 
     monkeypatch.setattr(ew, "WATCH_STEPS", 4)
+    monkeypatch.setattr(ew, "RETRY_WINDOWS", 3)
+    monkeypatch.setattr(ew, "RETRY_MAX_WINDOWS", 6)
     envs = ProcessVectorEnv("Hopper-v5", 4, 2)
     envs.reset(seed=0)
-    for _ in range(4 * 3):  # healthy windows: waiting less than stepping here
-        envs._check_starved(1e-3, 1e-4)
+    a = np.zeros((4, 3), np.float32)
+
+    def windows(n: int, starved: bool) -> None:  # n windows of steps timed as starved or healthy
+        for _ in range(n * ew.WATCH_STEPS):
+            envs._check_starved(1e-3, 5e-3 if starved else 1e-4)
+
+    def steps_until_back() -> int:
+        n = 0
+        while not envs.workers:
+            envs.step(a)  # every env here
+            n += 1
+        return n
+
+    windows(3, starved=False)
+    windows(1, starved=True)  # one starved window, then a healthy one: the count starts over
+    windows(1, starved=False)
     assert envs.workers and not envs.moved_here
-    envs._check_starved(1e-3, 5e-3)  # one starved window (the next makes two in a row)
-    for _ in range(3):
-        envs._check_starved(1e-3, 1e-4)
-    assert envs.workers
-    with pytest.warns(RuntimeWarning, match="got no core of its own"):
-        for _ in range(4 * ew.WATCH_STRIKES):
-            envs._check_starved(1e-3, 5e-3)
-    assert envs.moved_here and not envs.workers
-    envs.step(np.zeros((4, 3), np.float32))  # still steps, all here
+    with pytest.warns(RuntimeWarning, match="got no core of its own.*back after 12 steps"):
+        windows(2, starved=True)
+    assert envs.moved_here and not envs.workers and envs.moves_here == 1
+    assert steps_until_back() == 3 * 4 and envs.moves_back == 1
+    # starved again at once: the wait doubles (3 -> 6 windows), then stays at the cap
+    for expected in (6 * 4, 6 * 4):
+        windows(2, starved=True)
+        assert not envs.workers
+        assert steps_until_back() == expected
+    # healthy for longer than RETRY_WINDOWS windows after the move back: the wait starts over
+    windows(4, starved=False)
+    windows(2, starved=True)
+    assert steps_until_back() == 3 * 4 and (envs.moves_here, envs.moves_back) == (4, 4)
     envs.close()
     off = ProcessVectorEnv("Hopper-v5", 4, 2, fallback=False)
     off.reset(seed=0)
     for _ in range(40):
-        off.step(np.zeros((4, 3), np.float32))
+        off.step(a)
     assert off.workers and not off._watched
     off.close()
+
+
+def test_training_whose_workers_are_relieved_and_tried_again_is_bit_identical(tmp_path, monkeypatch):
+    # every window of 4 steps is timed as starved: the envs move here and back again and again while
+    # PC-PPO trains (4 iterations of 64 steps); the metrics and parameters equal a run in one process
+    import jax
+
+    import proxrl.env_workers as ew
+    from tests.test_resume import _hopper, _rows
+
+    monkeypatch.setattr(ew, "WATCH_STEPS", 4)
+    monkeypatch.setattr(ew, "RETRY_WINDOWS", 2)
+    made = []
+    starved = ew.ProcessVectorEnv._check_starved
+
+    def always_starved(self, local_s, wait_s):
+        if self not in made:
+            made.append(self)
+        starved(self, 1e-3, 5e-3)
+
+    monkeypatch.setattr(ew.ProcessVectorEnv, "_check_starved", always_starved)
+    one = train(_hopper(tmp_path / "one", "pc-ppo", env_processes=1))
+    with pytest.warns(RuntimeWarning, match="got no core of its own"):
+        moving = train(_hopper(tmp_path / "moving", "pc-ppo", env_processes=2))
+    # here at step 8, back at 16, then waits of 4, 8 and 16 windows: here 5 times, back 4 times
+    assert len(made) == 1 and (made[0].moves_here, made[0].moves_back) == (5, 4)
+    assert _rows(tmp_path / "moving") == _rows(tmp_path / "one")
+    for x, y in zip(jax.tree.leaves(one.learner), jax.tree.leaves(moving.learner), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
