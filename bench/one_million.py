@@ -84,6 +84,13 @@ def report(rows: list[dict]) -> str:
             f"| {r['started']} | {r['commit']} | {r['algo']} | {int(r['steps']):,} | {float(r['wall_s']):.1f} | "
             f"{float(r['loop_s']):.1f} | {float(r['steady_sps']):,.0f} | {r['worker']} | {float(r['load1']):.2f} |"
         )
+    lines += [
+        "",
+        "Env worker process: *kept*, the worker stepped its envs the whole run; *relieved for a while*, the"
+        " starved check (proxrl.env_workers) moved its envs into the trainer at least once (each time"
+        " they go back to the worker after a wait); *given up*, the rows of proxrl before 2026-12-21 14:40"
+        " UTC, whose first move closed the worker for good. The same numbers in every case.",
+    ]
     return "\n".join(lines) + "\n"
 
 
