@@ -89,17 +89,16 @@ def _start_head(args: list, env: dict, marker: str) -> int:
     """``ray start --head`` on a free port; the port. Retried up to 3 times, after killing what a failed try
     left (another process may take one of the ports Ray opens between our choice and its bind); a last
     failure shows Ray's own output."""
-    for attempt in range(3):
+    tail = ""
+    for _ in range(3):
         port = _free_port()
         cmd = [RAY, "start", "--head", f"--port={port}", *args]
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=180)
         if out.returncode == 0:
             return port
         _kill(_pids_marked(marker))
-        if attempt == 2:
-            tail = f"{out.stdout[-2000:]}\n{out.stderr[-2000:]}"
-            raise RuntimeError(f"ray start --head failed ({out.returncode}):\n{tail}")
-    raise AssertionError("unreachable")
+        tail = f"({out.returncode}):\n{out.stdout[-2000:]}\n{out.stderr[-2000:]}"
+    raise RuntimeError(f"ray start --head failed 3 times; the last {tail}")
 
 
 @pytest.fixture
