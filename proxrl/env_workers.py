@@ -420,7 +420,7 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
             warnings.warn(
                 f"the env worker process got no core of its own (waiting for it took {wait_ms:.2f} ms per step, "
                 f"stepping the envs here {local_ms:.2f} ms): all {self.num_envs} envs are stepped in this process "
-                f"for now, and the worker gets its envs back after {self._retry * WATCH_STEPS} steps to try "
+                f"for now, and the worker gets its envs back after {self._retry * WATCH_STEPS} vector steps to try "
                 "again (the same numbers either way; set env_processes=1 on a busy machine)",
                 RuntimeWarning,
                 stacklevel=3,

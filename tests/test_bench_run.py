@@ -167,6 +167,6 @@ def test_one_million_times_the_users_command(tmp_path):
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in out.read_text().splitlines() if "| ppo |" in line]
     assert len(rows) == 2 and rows[0][3] == "999,424" and rows[1][3] == "4,096"  # the earlier run, then this one
     wall, loop = float(rows[1][4]), float(rows[1][5])
-    assert 0 < loop < wall and rows[1][7] in ("kept", "given up (no core)")
+    assert 0 < loop < wall and rows[1][7] in ("kept", "relieved for a while (no core)") and rows[1][9] == "-"
     history = list(csv.DictReader(out.with_suffix(".csv").open()))
     assert len(history) == 2 and history[0]["started"] == "2026-12-21 13:00:02"  # the earlier run is kept

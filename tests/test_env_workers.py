@@ -276,7 +276,7 @@ def test_starved_workers_are_relieved_with_a_warning_and_tried_again(monkeypatch
     windows(1, starved=True)  # one starved window, then a healthy one: the count starts over
     windows(1, starved=False)
     assert envs.workers and not envs.moved_here
-    with pytest.warns(RuntimeWarning, match="got no core of its own.*back after 12 steps"):
+    with pytest.warns(RuntimeWarning, match="got no core of its own.*back after 12 vector steps"):
         windows(2, starved=True)
     assert envs.moved_here and not envs.workers and envs.moves_here == 1
     assert steps_until_back() == 3 * 4 and envs.moves_back == 1
