@@ -463,7 +463,9 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         if not self._idle or self._all is None:
             return False
         states = get_env_states(self._all)
-        assert states is not None  # captured at the move here, so capturable
+        if states is None:  # cannot happen (they were captured for the move here); stay here if it does
+            self._watch = False
+            return False
         for w in self._idle:
             w.call("set_states", states[w.lo : w.hi])
         set_env_states(self._slice, states[: self._n_slice])
