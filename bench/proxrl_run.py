@@ -81,7 +81,7 @@ def main() -> None:
     ptrain = importlib.import_module("proxrl.train")
     from proxrl.config import PPOConfig, TrainConfig
 
-    made: list = []  # the vector env train() made (to report an env worker given up for lack of a core)
+    made: list = []  # the vector env train() made (to report env workers relieved for lack of a core)
     update_times: list[float] = []
     inner = {"env": 0.0, "policy": 0.0, "logging": 0.0}  # cumulative s in env.step / policy call / writes
     marks: list[dict[str, float]] = []  # ``inner`` at the end of each iteration
