@@ -58,10 +58,9 @@ def one(
         if train.returncode != 0:
             sys.stderr.write(stderr)
             raise subprocess.CalledProcessError(train.returncode, cmd)
-        proc = subprocess.CompletedProcess(cmd, 0, None, stderr)
-        sys.stderr.write(proc.stderr)
+        sys.stderr.write(stderr)
         # the starved-worker check (proxrl.env_workers) moved the worker's envs into the trainer's process
-        moved = "got no core of its own" in proc.stderr
+        moved = "got no core of its own" in stderr
         with (tmp / "run" / "metrics.csv").open(newline="") as fh:
             rows = list(csv.DictReader(fh))
         steps, loop = int(float(rows[-1]["global_step"])), float(rows[-1]["time"])
@@ -75,7 +74,7 @@ def one(
             "steady_sps": steady,
             "load1": load,
             # proxrl before 4ea6fc0 closed the worker for good at the first move ("... from now on")
-            "worker": ("given up (no core)" if "from now on" in proc.stderr else "relieved for a while (no core)")
+            "worker": ("given up (no core)" if "from now on" in stderr else "relieved for a while (no core)")
             if moved
             else "kept",
             "spell": "" if spell is None else f"{spell[1]:g} s at {spell[0]:g} s",
