@@ -51,6 +51,7 @@ class Claim:
     note: str = ""
     ref: str = "ppo"  # the method whose mean sets the return margin
     fresh: bool = False  # a confirmation on fresh seeds: ``old`` is what the earlier seeds gave
+    replication: bool = False  # the same seeds in another framework: ``old`` is what proxrl gave
     extra: dict = field(default_factory=dict)
 
 
@@ -424,6 +425,61 @@ def confirmations() -> list[Claim]:
     ]
 
 
+def replications() -> list[Claim]:
+    """The SB3 replication (results/sb3, issue 15): the same protocol in Stable-Baselines3 with proxrl.sb3.PCPPO."""
+    cheetah, hopper = "sb3/HalfCheetah-v5", "sb3/Hopper-v5"
+    return [
+        Claim(
+            "SB3 REPLICATION: HalfCheetah 1M: PC-PPO's return above PPO's (proxrl.sb3.PCPPO vs SB3's PPO)",
+            cheetah,
+            "pc-ppo",
+            "ppo",
+            S10,
+            "holds in proxrl (+846)",
+            "holds",
+            replication=True,
+        ),
+        Claim(
+            "SB3 REPLICATION: HalfCheetah 1M: PC-PPO keeps a higher final entropy",
+            cheetah,
+            "pc-ppo",
+            "ppo",
+            S10,
+            "inconclusive in proxrl (+0.65)",
+            "inconclusive",
+            replication=True,
+            measure="entropy",
+        ),
+        Claim(
+            "SB3 REPLICATION: Hopper 1M: PC-PPO reaches a higher return than PPO (or, under TOST, the same)",
+            hopper,
+            "pc-ppo",
+            "ppo",
+            S10,
+            "inconclusive in proxrl (+63)",
+            "inconclusive",
+            replication=True,
+            equivalence=True,
+        ),
+        Claim(
+            "SB3 REPLICATION: Hopper 1M: PC-PPO keeps a higher final entropy",
+            hopper,
+            "pc-ppo",
+            "ppo",
+            S10,
+            "inconclusive in proxrl (-0.31)",
+            "inconclusive",
+            replication=True,
+            measure="entropy",
+        ),
+    ]
+
+
+def report_of(folder: str) -> str:
+    """The REPORT.md of a study folder, relative to results/ (the SB3 replication's env subfolders share one)."""
+    return "sb3/REPORT.md" if folder.startswith("sb3/") else f"{folder}/REPORT.md"
+
+
 def _complete(c: Claim) -> bool:
     folder = RESULTS / c.folder
     return all((folder / f"{m}_seed{s}.csv").exists() for m in (c.a, c.b) for s in c.seeds)
@@ -443,6 +499,8 @@ def why(c: Claim, new: str, v: dict) -> str:
     elif c.old_cat in ("holds", "contradicted") and new == "inconclusive" and lo <= 0 <= hi:
         if c.fresh:
             parts.append("on the fresh seeds the t/BCa envelope includes 0")
+        elif c.replication:
+            parts.append("in SB3 the t/BCa envelope includes 0: the effect does not replicate")
         else:
             parts.append("the t/BCa envelope includes 0 (the percentile bootstrap was too narrow)")
     if c.equivalence and new == "inconclusive":
@@ -567,7 +625,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     pending = [c for c in confirmations() if not _complete(c)]
-    for c in claims() + [c for c in confirmations() if _complete(c)]:
+    for c in claims() + replications() + [c for c in confirmations() if _complete(c)]:
         e = evaluate(c)
         rows.append(
             {
@@ -605,7 +663,7 @@ def main() -> None:
     ]
     for r in rows:
         lines.append(
-            f"| {r['text']} | [{r['folder']}]({r['folder']}/REPORT.md) | {r['n']} ({r['seeds']}) | {r['old']} | "
+            f"| {r['text']} | [{r['folder']}]({report_of(r['folder'])}) | {r['n']} ({r['seeds']}) | {r['old']} | "
             f"**{r['new']}** | {_numbers(r['v'], r['measure'])} | {r['why']} |"
         )
     changed = sum(1 for r in rows if r["new"] != r["old_cat"])
@@ -672,8 +730,8 @@ def write_report_sections(rows: list[dict]) -> None:
     for r in rows:
         by_folder.setdefault(r["folder"], []).append(r)
     for folder, rs in by_folder.items():
-        if folder.startswith(("confirm_", "placebo_")):
-            continue  # their REPORTs get the pre-registered analysis (rule_report.py, placebo_report.py) instead
+        if folder.startswith(("confirm_", "placebo_", "sb3/")):
+            continue  # their REPORTs get their own analysis (rule_report.py, placebo_report.py, sb3_replication.py)
         report = RESULTS / folder / "REPORT.md"
         text = report.read_text()
         if REPORT_SECTION in text:

@@ -31,3 +31,21 @@ def test_five_seed_3m_claim_is_inconclusive_and_cartpole_is_at_the_ceiling():
     assert len(e["a"]) == 5 and e["v"]["p_perm"] >= 0.0625 - 1e-12 and e["new"] == "inconclusive"
     c = evaluate(_claim("CartPole-v1"))
     assert c["new"].startswith("uninformative") and (RESULTS / "discrete" / "CartPole-v1").is_dir()
+
+
+def test_sb3_replication_rows_agree_with_the_replications_own_report():
+    """The SB3 claims, recomputed here, give the numbers experiments/sb3_replication.py wrote into its REPORT."""
+    import re
+
+    from experiments.verdicts import replications
+
+    report = (RESULTS / "sb3" / "REPORT.md").read_text()
+    stated = re.findall(r"([+-]\d+), 95% CI \[(-?\d+), (-?\d+)\], permutation p = (0\.\d+)", report)
+    assert len(stated) == 2  # HalfCheetah, then Hopper
+    rows = [evaluate(c) for c in replications() if c.measure == "return"]
+    assert [c.folder for c in replications() if c.measure == "return"] == ["sb3/HalfCheetah-v5", "sb3/Hopper-v5"]
+    for e, (diff, lo, hi, p) in zip(rows, stated, strict=True):
+        v = e["v"]
+        assert round(v["diff"]) == int(diff) and (round(v["ci"][0]), round(v["ci"][1])) == (int(lo), int(hi))
+        assert v["p_perm"] == pytest.approx(float(p), abs=5e-4)
+        assert e["new"] == "inconclusive" and len(e["a"]) == 10
