@@ -6,9 +6,14 @@
 # creates bench/NAME (idempotent: returns at once when its python already runs CHECK), installs the
 # pinned CPU wheel of torch FIRST (an unpinned torch pulled in by stable-baselines3 would resolve to a
 # multi-GB CUDA build), then PACKAGE..., then prints the versions of what CHECK imports.
-# Every contender steps the same simulator: the peers get pyproject.toml's MuJoCo pin (tests/test_bench_run.py
-# checks that the two agree). Without it a new MuJoCo release reaches the peers first (4.2.0 on 2026-12-21).
-MUJOCO_PIN="mujoco>=4.1,<4.2"
+# Every contender steps the same simulator: the peers get pyproject.toml's MuJoCo requirement, read from it
+# here (one copy of the pin). Without it a new MuJoCo release reaches the peers first (4.2.0 on 2026-12-21).
+MUJOCO_PIN="$("${PYTHON:-python3}" - "$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)/pyproject.toml" <<'PY'
+import re, sys, tomllib
+deps = tomllib.load(open(sys.argv[1], "rb"))["project"]["dependencies"]
+print(next(d for d in deps if re.match(r"mujoco\b", d)))
+PY
+)" || { echo "bench/_venv.sh: cannot read the mujoco requirement from pyproject.toml" >&2; return 1; }
 
 peer_venv() {
     local name="$1" check="$2"

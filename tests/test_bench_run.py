@@ -150,9 +150,19 @@ def test_peer_venvs_get_pyprojects_mujoco_pin():
     root = Path(__file__).resolve().parents[1]
     deps = tomllib.loads((root / "pyproject.toml").read_text())["project"]["dependencies"]
     (pin,) = [d for d in deps if re.match(r"mujoco\b", d)]
-    shell = (root / "bench" / "_venv.sh").read_text()
-    assert f'MUJOCO_PIN="{pin}"' in shell
-    assert '"$venv/bin/pip" install "$@" "$MUJOCO_PIN"' in shell
+    import subprocess
+    import sys
+
+    script = root / "bench" / "_venv.sh"
+    out = subprocess.run(
+        ["bash", "-c", f'source "{script}" && printf %s "$MUJOCO_PIN"'],
+        env={"PATH": "/usr/bin:/bin", "PYTHON": sys.executable},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert out.stdout == pin
+    assert '"$venv/bin/pip" install "$@" "$MUJOCO_PIN"' in script.read_text()
 
 
 def test_one_million_times_the_users_command(tmp_path):
