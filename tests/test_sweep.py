@@ -62,6 +62,30 @@ def test_exclude_drops_matching_grid_cells_and_names_bad_keys(tmp_path):
         load_spec(spec)
 
 
+def test_listed_configs_cross_the_grid_and_bad_ones_are_named(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text(
+        '[grid]\n"ppo.num_epochs" = [1, 2]\n'
+        '[[configs]]\nalgo = "ppo"\n"ppo.ent_coef" = 0.01\n'
+        '[[configs]]\nalgo = "pc-ppo"\n"proximity.k" = 0.1\n'
+    )
+    combos = configurations(load_spec(spec))
+    assert combos == [
+        {"ppo.num_epochs": 1, "algo": "ppo", "ppo.ent_coef": 0.01},
+        {"ppo.num_epochs": 1, "algo": "pc-ppo", "proximity.k": 0.1},
+        {"ppo.num_epochs": 2, "algo": "ppo", "ppo.ent_coef": 0.01},
+        {"ppo.num_epochs": 2, "algo": "pc-ppo", "proximity.k": 0.1},
+    ]
+    cfgs = [apply_overrides(TrainConfig(), c) for c in combos]
+    assert [(c.algo, c.ppo.ent_coef, c.proximity.k) for c in cfgs[:2]] == [("ppo", 0.01, 0.01), ("pc-ppo", 0.0, 0.1)]
+    spec.write_text('[[configs]]\nalgo = "ppo"\n[[configs]]\n')
+    with pytest.raises(ConfigError, match=r"configs.*must be a list of non-empty tables"):
+        load_spec(spec)
+    spec.write_text("configs = 3\n")
+    with pytest.raises(ConfigError, match=r"configs"):
+        load_spec(spec)
+
+
 def _check_sweep(out, trials=4):
     manifest = json.loads((out / "sweep.json").read_text())
     assert len(manifest["trials"]) == trials

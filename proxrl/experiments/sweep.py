@@ -16,6 +16,12 @@ A spec is a small TOML file::
     algo = ["ppo", "pc-ppo"]
     "proximity.k" = [0.01, 0.1]
 
+    [[configs]]                             # optional: listed configurations, each crossed with
+    algo = "ppo"                            # the grid (one configuration per table; for methods
+    "ppo.ent_coef" = 0.01                   # that differ in which fields they set)
+    [[configs]]
+    algo = "pc-ppo"
+
     [random]                                # optional: n configurations sampled (seeded) from
     n = 4                                   # {log_uniform = [lo, hi]}, {uniform = [lo, hi]} or
     "ppo.learning_rate" = {log_uniform = [1e-4, 1e-3]}   # {choice = [...]}
@@ -73,9 +79,12 @@ def load_spec(path: Path | str) -> dict[str, Any]:
         spec = tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError) as e:
         raise ConfigError("spec", str(path), f"must be a readable TOML file ({e})") from None
-    unknown = set(spec) - {"name", "seeds", "base", "grid", "random", "exclude"}
+    unknown = set(spec) - {"name", "seeds", "base", "grid", "configs", "random", "exclude"}
     if unknown:
-        raise ConfigError("spec", sorted(unknown), "allowed keys are name, seeds, base, grid, random, exclude")
+        raise ConfigError("spec", sorted(unknown), "allowed keys are name, seeds, base, grid, configs, random, exclude")
+    listed = spec.get("configs", [])
+    if not isinstance(listed, list) or not all(isinstance(c, dict) and c for c in listed):
+        raise ConfigError("configs", listed, "must be a list of non-empty tables ([[configs]]) of config fields")
     grid = spec.get("grid", {})
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
@@ -110,6 +119,9 @@ def configurations(spec: dict[str, Any]) -> list[dict[str, Any]]:
     combos = [dict(zip(grid, values, strict=True)) for values in itertools.product(*grid.values())] or [{}]
     exclude = spec.get("exclude", [])
     combos = [c for c in combos if not any(all(c.get(k) == v for k, v in e.items()) for e in exclude)]
+    listed = spec.get("configs", [])
+    if listed:
+        combos = [c | one for c in combos for one in listed]
     rand = dict(spec.get("random", {}))
     if rand:
         n = int(rand.pop("n", 1))
