@@ -128,7 +128,7 @@ def test_env_state_capture_restores_the_same_future():
     envs.close()
 
 
-@pytest.mark.parametrize("env_id", ["Ant-v5", "Humanoid-v5", "Hopper-v5"])
+@pytest.mark.parametrize("env_id", ["Ant-v5", "Humanoid-v5", "Hopper-v5", "HalfCheetah-v5"])
 def test_a_twin_given_the_state_mid_episode_steps_like_the_original(env_id):
     # another env object (another process, a resumed run) receives the state after 30 steps: every
     # output of the next 30 steps equals the original's. Ant reads its torso's xpos and Humanoid its
