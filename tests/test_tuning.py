@@ -51,11 +51,25 @@ num_envs = 2
 """
 
 
+def _shifted_copy(src, dst, by):
+    """A committed study's run, made from ``src`` with every return moved by ``by``."""
+    with open(src, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        if r["episodic_return"] not in ("", "nan"):
+            r["episodic_return"] = str(float(r["episodic_return"]) + by)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    with open(dst, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def test_run_select_final_on_a_tiny_task(tmp_path):
     """Tuning sweeps run and land as CSVs; select picks per method and writes a [[configs]] spec; final runs it."""
     specs = []
     for method, extra in [
-        ("ppo", 'algo = "ppo"\n[grid]\n"ppo.learning_rate" = [3e-4, 1e-3]\n'),
+        ("ppo", 'algo = "ppo"\n[grid]\n"ppo.learning_rate" = [1e-3]\n'),
         ("bonus", 'algo = "ppo"\n[grid]\n"ppo.ent_coef" = [0.03]\n'),
         ("pc-ppo", 'algo = "pc-ppo"\n[grid]\n"proximity.k" = [0.1]\n'),
     ]:
@@ -63,10 +77,10 @@ def test_run_select_final_on_a_tiny_task(tmp_path):
         p.write_text(f'name = "t-{method}"\nseeds = [0]\n' + BASE + extra)
         specs.append((method, p))
     cands = [
-        tuning.candidate("ppo", lr=3e-4),
+        tuning.candidate("ppo", "csv:given:ppo"),  # the default, from a committed study
         tuning.candidate("ppo", lr=1e-3),
         tuning.candidate("bonus", ent=0.03),
-        tuning.candidate("bonus", "csv:given:bonus", ent=0.01),  # a committed study's runs
+        tuning.candidate("bonus", "csv:given:bonus", ent=0.01),
         tuning.candidate("pc-ppo", k=0.1),
     ]
     small = {"total_steps": 512, "num_envs": 2, "ppo.num_steps": 128, "ppo.num_minibatches": 2, "ppo.num_epochs": 1}
@@ -82,40 +96,27 @@ def test_run_select_final_on_a_tiny_task(tmp_path):
         final_spec=tmp_path / "tuned_final_tiny.toml",
         results=tmp_path / "results",
     )
-    assert tuning.cmd_run(task, workers=1, sweeps=tmp_path / "sweeps") == []
+    assert tuning.cmd_run(task, workers=2, sweeps=tmp_path / "sweeps") == []
     made = sorted(p.name for p in (task.out / "tuning").iterdir())
-    assert made == [
-        "bonus_ent0.03_seed0.csv",
-        "pc-ppo_k0.1_decay0.99_seed0.csv",
-        "ppo_lr0.0003_logstd0_seed0.csv",
-        "ppo_lr0.001_logstd0_seed0.csv",
-    ]
-    with pytest.raises(SystemExit, match=r"bonus_ent0.01 \(no .*given/bonus_seed0.csv"):
+    assert made == ["bonus_ent0.03_seed0.csv", "pc-ppo_k0.1_decay0.99_seed0.csv", "ppo_lr0.001_logstd0_seed0.csv"]
+    with pytest.raises(SystemExit, match=r"ppo_lr0.0003_logstd0 \(no .*given/ppo_seed0.csv"):
         tuning.cmd_select(task)
-    (task.results / "given").mkdir()
-    # the committed study's run: a copy of the 0.03 run with every return lowered, so 0.03 must win
-    with open(task.out / "tuning" / "bonus_ent0.03_seed0.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    for r in rows:
-        if r["episodic_return"] not in ("", "nan"):
-            r["episodic_return"] = str(float(r["episodic_return"]) - 5)
-    with open(task.results / "given" / "bonus_seed0.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    tuned = task.out / "tuning"
+    # PPO's default 0.5 below lr 1e-3 (a tie: the default wins); the bonus's 0.01 5 below 0.03 (0.03 wins)
+    _shifted_copy(tuned / "ppo_lr0.001_logstd0_seed0.csv", task.results / "given" / "ppo_seed0.csv", -0.5)
+    _shifted_copy(tuned / "bonus_ent0.03_seed0.csv", task.results / "given" / "bonus_seed0.csv", -5)
 
     chosen = tuning.cmd_select(task)
-    assert chosen["bonus"].overrides["ppo.ent_coef"] == 0.03 and chosen["pc-ppo"].overrides["proximity.k"] == 0.1
-    f_default, f_other = (tuning.tuning_finals(task, c)[0] for c in cands[:2])
-    assert chosen["ppo"] is (cands[1] if f_other > f_default + 1 else cands[0])
+    assert chosen["ppo"] is cands[0] and chosen["bonus"] is cands[2] and chosen["pc-ppo"] is cands[4]
     spec = load_spec(task.spec_path)
     assert spec["seeds"] == [5, 6] and tomllib.loads(task.spec_path.read_text())["base"]["env"] == "InvertedPendulum-v5"
     assert [tuning.method_of(c) for c in configurations(spec)] == ["ppo", "bonus", "pc-ppo"]
+    assert configurations(spec)[1] == {"algo": "ppo", "ppo.ent_coef": 0.03}
     assert "**selected**" in (task.out / "SELECTION.md").read_text()
     with open(task.out / "selection.csv", newline="") as fh:
         assert sum(r["selected"] == "True" for r in csv.DictReader(fh)) == 3
 
-    lines = tuning.cmd_final(task, workers=1, sweep_dir=tmp_path / "sweeps" / "final")
+    lines = tuning.cmd_final(task, workers=2, sweep_dir=tmp_path / "sweeps" / "final")
     for m in tuning.METHODS:
         assert [(task.out / f"{m}_seed{s}.csv").exists() for s in (5, 6)] == [True, True]
     report = (task.out / "REPORT.md").read_text()
