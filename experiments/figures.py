@@ -31,6 +31,7 @@ _SEED = re.compile(r"^(?P<method>.+)_seed(?P<seed>\d+)\.csv$")
 LABELS: dict[str, dict[str, str]] = {
     "halfcheetah_bonus": {"0.01": "ppo-ent0.01", "0.001": "ppo-ent0.001"},
     "halfcheetah_long_bonus": {"0.01": "ppo-ent0.01"},
+    "bonus_variance_hopper": {c: f"ppo-ent{c}" for c in ("0.01", "0.03", "0.1")},
     "k_sensitivity": {k: f"pc-ppo k={k}" for k in ("0.001", "0.003", "0.03", "0.1")},
     "decay_sensitivity": {d: f"pc-ppo decay={d}" for d in ("0.9", "0.999")},
     "new_statistics": {s: f"pc-ppo {s}" for s in ("value_variance", "marginal_action_entropy")},
