@@ -45,8 +45,13 @@ DEFAULTS: dict[str, dict[str, Any]] = {
     "bonus": {"algo": "ppo", "ppo.ent_coef": 0.01},
     "pc-ppo": {"algo": "pc-ppo", "proximity.k": 0.01, "proximity.decay": 0.99},
 }
-SHORT = {"ppo.learning_rate": "lr", "policy.log_std_init": "logstd", "ppo.ent_coef": "ent", "proximity.k": "k"}
-SHORT["proximity.decay"] = "decay"
+SHORT = {
+    "ppo.learning_rate": "lr",
+    "policy.log_std_init": "logstd",
+    "ppo.ent_coef": "ent",
+    "proximity.k": "k",
+    "proximity.decay": "decay",
+}
 
 
 @dataclass(frozen=True, eq=False)  # compared and hashed by identity: a dict key
@@ -221,8 +226,10 @@ def _missing(task: Task) -> list[str]:
     return out
 
 
-def _toml_value(v: Any) -> str:
-    return json.dumps(v) if isinstance(v, str) else repr(v)
+def _toml_line(key: str, value: Any) -> str:
+    """``key = value`` in TOML (a dotted config name quoted, a string as JSON writes it)."""
+    k = f'"{key}"' if "." in key else key
+    return f"{k} = {json.dumps(value) if isinstance(value, str) else repr(value)}"
 
 
 def final_spec_text(task: Task, chosen: dict[str, Candidate]) -> str:
@@ -235,14 +242,11 @@ def final_spec_text(task: Task, chosen: dict[str, Candidate]) -> str:
         "",
         "[base]",
         f'env = "{task.env}"',
-        *[f'"{k}" = {_toml_value(v)}' if "." in k else f"{k} = {_toml_value(v)}" for k, v in task.base.items()],
+        *[_toml_line(k, v) for k, v in task.base.items()],
     ]
     for m in METHODS:
         lines += ["", "[[configs]]"]
-        lines += [
-            f'"{k}" = {_toml_value(v)}' if "." in k else f"{k} = {_toml_value(v)}"
-            for k, v in chosen[m].overrides.items()
-        ]
+        lines += [_toml_line(k, v) for k, v in chosen[m].overrides.items()]
     return "\n".join(lines) + "\n"
 
 
