@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import bootstrap_ci, final_return, iqm, read_metrics, verdict
+from proxrl.analysis import bootstrap_ci, final_entropy, final_return, iqm, read_metrics, verdict
 from proxrl.experiments.sweep import load_spec, run_sweep, summarize_sweep
 from proxrl.plotting import plot_metric
 
@@ -60,7 +60,7 @@ def main() -> None:
     plot_metric(groups, "episodic_return", out / "reward.png", "episodic return", title)
     plot_metric(groups, "entropy", out / "entropy.png", "", f"{env}: policy entropy")
     finals = {k: np.array([final_return(m["global_step"], m["episodic_return"]) for m in v]) for k, v in groups.items()}
-    ent = {k: np.array([float(np.nanmean(m["entropy"][-20:])) for m in v]) for k, v in groups.items()}
+    ent = {k: np.array([final_entropy(m["entropy"]) for m in v]) for k, v in groups.items()}
     base = manifest["spec"].get("base", {})
     lines = [
         f"# {title}",

@@ -34,6 +34,7 @@ from proxrl.analysis import (
     bootstrap_ci,
     bootstrap_diff_ci,
     collapsed,
+    final_entropy,
     final_return,
     iqm,
     read_metrics,
@@ -55,7 +56,7 @@ def run_row(method: str, lr: float, ls: float, seed: int, m: dict[str, np.ndarra
         "seed": seed,
         "final_return": final_return(m["global_step"], m["episodic_return"]),
         "auc": area_under_curve(curve),
-        "final_entropy": float(np.nanmean(m["entropy"][-20:])),
+        "final_entropy": final_entropy(m["entropy"]),
         "collapsed": bool(collapsed(curve)),
     }
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import final_return, format_verdict, read_metrics, verdict
+from proxrl.analysis import final_entropy, final_return, format_verdict, read_metrics, verdict
 
 SECTION = "## Under the one rule"
 
@@ -50,7 +50,7 @@ def finals(folder: Path, method: str, seeds: list[int]) -> tuple[np.ndarray, np.
     for s in seeds:
         m = read_metrics(folder / f"{method}_seed{s}.csv")
         ret.append(final_return(m["global_step"], m["episodic_return"]))
-        ent.append(float(np.nanmean(m["entropy"][-20:])))
+        ent.append(final_entropy(m["entropy"]))
     return np.array(ret), np.array(ent)
 
 

@@ -259,6 +259,7 @@ def _env_section(env_id: str, groups: dict, algos: list[str], res: Path) -> tupl
         binned_curve,
         bootstrap_ci,
         bootstrap_diff_ci,
+        final_entropy,
         final_return,
         format_verdict,
         iqm,
@@ -280,7 +281,7 @@ def _env_section(env_id: str, groups: dict, algos: list[str], res: Path) -> tupl
             lines.append(f"| {algo} | 0 | - | - | - | - |")
             continue
         finals[algo] = {s: final_return(m["global_step"], m["episodic_return"]) for s, m in runs.items()}
-        ents[algo] = {s: float(np.nanmean(m["entropy"][-20:])) for s, m in runs.items()}
+        ents[algo] = {s: final_entropy(m["entropy"]) for s, m in runs.items()}
         x = np.array(list(finals[algo].values()))
         ci = "[{:.0f}, {:.0f}]".format(*bootstrap_ci(x)) if len(x) > 1 else "n/a (1 run)"
         lines.append(

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import binned_curve, bootstrap_ci, collapsed, final_return, iqm, read_metrics
+from proxrl.analysis import binned_curve, bootstrap_ci, collapsed, final_entropy, final_return, iqm, read_metrics
 from proxrl.config import from_dict
 from proxrl.experiments.sweep import load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
@@ -50,7 +50,7 @@ def run_row(env: str, method: str, seed: int, m: dict[str, np.ndarray], total: i
         "method": method,
         "seed": seed,
         "final_return": final_return(m["global_step"], m["episodic_return"]),
-        "final_entropy": float(np.nanmean(m["entropy"][-20:])),
+        "final_entropy": final_entropy(m["entropy"]),
         "collapsed": bool(collapsed(curve)),
     }
 

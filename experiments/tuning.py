@@ -3,6 +3,7 @@
     PYTHONPATH=. nice -n 19 .venv/bin/python experiments/tuning.py run --task hopper --workers 2
     .venv/bin/python experiments/tuning.py select --task hopper
     PYTHONPATH=. nice -n 19 .venv/bin/python experiments/tuning.py final --task hopper --workers 2
+    .venv/bin/python experiments/tuning.py report --task hopper     # the REPORT again, from results/ alone
 
 (``--task halfcheetah`` likewise.) ``run`` runs the task's tuning sweeps (the specs TUNING.md lists; resumable,
 like any ``proxrl sweep``) and copies each finished run's metrics.csv to
@@ -13,7 +14,8 @@ highest mean final return, a tie within 1 return unit going to the method's defa
 selected configurations (``[[configs]]``) with the fresh seeds 20-29. ``final`` runs that spec, copies the runs to
 ``results/tuned_<task>/<method>_seed<s>.csv`` (method ``ppo``, ``bonus`` or ``pc-ppo``) and writes ``REPORT.md``
 with the two claims "best PC-PPO above best PPO" and "best PC-PPO above best bonus" under the rule of
-docs/statistics.md, Holm-corrected over the two.
+docs/statistics.md, Holm-corrected over the two. ``report`` writes that REPORT again from the committed CSVs
+alone (no run).
 
 Final return: mean episodic return over the last 100k steps (``proxrl.analysis.final_return``).
 """
@@ -23,8 +25,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
-import platform
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from proxrl.analysis import bootstrap_ci, final_return, holm, iqm, read_metrics, verdict
+from proxrl.analysis import bootstrap_ci, final_entropy, final_return, format_verdict, holm, iqm, read_metrics, verdict
 from proxrl.config import from_dict
 from proxrl.experiments.sweep import load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
@@ -292,15 +292,19 @@ def cmd_select(task: Task) -> dict[str, Candidate]:
     return chosen
 
 
-def _finals_and_entropy(folder: Path, method: str, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, list]:
+def finals(folder: Path, method: str, seeds: list[int]) -> tuple[np.ndarray, np.ndarray, list]:
+    """Final return and final entropy of ``folder/<method>_seed<s>.csv`` per seed, and the runs' metrics."""
     runs = [read_metrics(folder / f"{method}_seed{s}.csv") for s in seeds]
     ret = np.array([final_return(m["global_step"], m["episodic_return"]) for m in runs])
-    ent = np.array([float(np.nanmean(m["entropy"][-20:])) for m in runs])
+    ent = np.array([final_entropy(m["entropy"]) for m in runs])
     return ret, ent, runs
 
 
+CLAIMS = (("pc-ppo", "ppo"), ("pc-ppo", "bonus"))
+
+
 def cmd_final(task: Task, workers: int, sweep_dir: Path | None = None) -> list[str]:
-    """Run the final comparison and write its REPORT (the two claims, Holm over them)."""
+    """Run the final comparison (resumable), copy its runs next to SELECTION.md and write its REPORT."""
     if not task.spec_path.exists():
         raise SystemExit(
             f"{task.spec_path} does not exist: run `experiments/tuning.py select --task {task.name}` first"
@@ -309,22 +313,39 @@ def cmd_final(task: Task, workers: int, sweep_dir: Path | None = None) -> list[s
     missing = collect(sweep, task.out, stem=False)
     if missing:
         raise SystemExit("not finished: " + ", ".join(missing))
+    return cmd_report(task)
+
+
+def cmd_report(task: Task) -> list[str]:
+    """REPORT.md and verdict.csv of the final comparison, from ``task.out/<method>_seed<s>.csv`` alone.
+
+    Two claims on final return, "best PC-PPO above best PPO" and "best PC-PPO above best bonus", each under the
+    rule of docs/statistics.md (paired by seed; equivalence margin 10% of the other method's mean) and
+    Holm-corrected over the two: a verdict other than inconclusive needs a Holm-adjusted permutation p < 0.05.
+    Final entropy is reported beside them (margin 0.5 nats), as a secondary, uncorrected reading."""
     seeds = task.final_seeds
-    data = {m: _finals_and_entropy(task.out, m, seeds) for m in METHODS}
-    claims = [("pc-ppo", "ppo"), ("pc-ppo", "bonus")]
-    vs = [verdict(data[a][0], data[b][0]) for a, b in claims]
+    data = {m: finals(task.out, m, seeds) for m in METHODS}
+    vs = [verdict(data[a][0], data[b][0], margin=0.1 * abs(data[b][0].mean())) for a, b in CLAIMS]
+    ves = [verdict(data[a][1], data[b][1], margin=0.5) for a, b in CLAIMS]
     adj = holm([v["p_perm"] for v in vs])
+    with open(task.out / "verdict.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["seed", *[f"{m}_final_return" for m in METHODS], *[f"{m}_final_entropy" for m in METHODS]])
+        for i, s in enumerate(seeds):
+            w.writerow([s, *[f"{data[m][0][i]:.6g}" for m in METHODS], *[f"{data[m][1][i]:.6g}" for m in METHODS]])
     spec = load_spec(task.spec_path)
     configs = {method_of(c): Candidate(method_of(c), c).stem for c in spec["configs"]}
     lines = [
         f"# Tuned baselines on {task.env}: the best PPO, the best entropy bonus and the best PC-PPO, fresh seeds",
         "",
         f"Commands: `experiments/tuning.py run --task {task.name}`, `select --task {task.name}` "
-        f"([SELECTION.md](SELECTION.md)), `final --task {task.name}` (spec experiments/{task.spec_path.name}). "
-        f"Machine: {os.cpu_count()} cores, {platform.platform()}. Seeds {seeds[0]}-{seeds[-1]}, never used before. "
+        f"([SELECTION.md](SELECTION.md)), `final --task {task.name}` (spec experiments/{task.spec_path.name}); "
+        f"this REPORT again from the committed CSVs: `experiments/tuning.py report --task {task.name}`. "
+        f"Seeds {seeds[0]}-{seeds[-1]}, never used before. "
         "Final return: mean episodic return over the last 100k steps; final entropy (nats, summed over action "
-        "dimensions): mean of the last 20 iterations. Rule: docs/statistics.md, paired by seed, Holm over the two "
-        "claims (a claim holds when the rule says so and its Holm-adjusted permutation p < 0.05).",
+        "dimensions): mean of the last 20 iterations. Rule: docs/statistics.md, paired by seed, equivalence margin "
+        "10% of the other method's mean return; Holm over the two return claims (a verdict other than "
+        "inconclusive needs its Holm-adjusted permutation p < 0.05). Per-seed numbers: verdict.csv.",
         "",
         "| method | configuration | final return | IQM | 95% CI | final entropy |",
         "|---|---|---|---|---|---|",
@@ -337,15 +358,18 @@ def cmd_final(task: Task, workers: int, sweep_dir: Path | None = None) -> list[s
         )
     lines += [
         "",
-        "| claim | difference | 95% interval | perm p | Holm p | t p | verdict |",
-        "|---|---|---|---|---|---|---|",
+        "| claim | difference | 95% interval | perm p | Holm p | t p | TOST p | verdict |",
+        "|---|---|---|---|---|---|---|---|",
     ]
-    for (a, b), v, p in zip(claims, vs, adj, strict=True):
-        word = v["verdict"] if (v["verdict"] != "holds" or p < 0.05) else "inconclusive (Holm)"
+    for (a, b), v, p in zip(CLAIMS, vs, adj, strict=True):
+        word = v["verdict"] if (v["verdict"] == "inconclusive" or p < 0.05) else "inconclusive (Holm)"
         lines.append(
             f"| best {a} above best {b} | {v['diff']:+.0f} | [{v['ci'][0]:.0f}, {v['ci'][1]:.0f}] | "
-            f"{v['p_perm']:.3f} | {p:.3f} | {v['p_t']:.3f} | **{word}** |"
+            f"{v['p_perm']:.3f} | {p:.3f} | {v['p_t']:.3f} | {v['p_tost']:.3f} | **{word}** |"
         )
+    lines += ["", "Secondary (not corrected): final entropy.", ""]
+    for (a, b), v in zip(CLAIMS, ves, strict=True):
+        lines.append(f"- best {a} above best {b}: {format_verdict(v, digits=2)}")
     groups = {m: data[m][2] for m in METHODS}
     plot_metric(groups, "episodic_return", task.out / "reward.png", "episodic return", f"{task.env}: tuned methods")
     plot_metric(groups, "entropy", task.out / "entropy.png", "entropy (nats)", f"{task.env}: policy entropy")
@@ -357,7 +381,7 @@ def cmd_final(task: Task, workers: int, sweep_dir: Path | None = None) -> list[s
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=["run", "select", "final"])
+    ap.add_argument("step", choices=["run", "select", "final", "report"])
     ap.add_argument("--task", required=True, choices=sorted(TASKS))
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
@@ -367,8 +391,10 @@ def main() -> None:
         print(f"{len(missing)} tuning run(s) not finished" + (": " + ", ".join(missing) if missing else ""))
     elif args.step == "select":
         cmd_select(task)
-    else:
+    elif args.step == "final":
         cmd_final(task, args.workers)
+    else:
+        cmd_report(task)
 
 
 if __name__ == "__main__":

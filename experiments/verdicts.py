@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from proxrl.analysis import final_return, holm, read_metrics, verdict
+from proxrl.analysis import final_entropy, final_return, holm, read_metrics, verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
@@ -70,7 +70,7 @@ def run_values(folder: Path, method: str, seeds: list[int], measure: str, reprod
         elif reproduce:
             out.append(float(np.nanmean(m["entropy"][m["global_step"] > m["global_step"].max() - w])))
         else:
-            out.append(float(np.nanmean(m["entropy"][-20:])))
+            out.append(final_entropy(m["entropy"]))
     return np.array(out)
 
 

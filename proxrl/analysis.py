@@ -54,6 +54,12 @@ def final_return(steps: np.ndarray, returns: np.ndarray, window: int = 100_000) 
     return float(returns[m].mean()) if m.any() else float("nan")
 
 
+def final_entropy(entropy: np.ndarray, last: int = 20) -> float:
+    """Mean policy entropy (nats, summed over action dimensions) of a run's last ``last`` iterations,
+    ``NaN`` entries skipped: every study's "final entropy"."""
+    return float(np.nanmean(np.asarray(entropy, float)[-last:]))
+
+
 def iqm(x: np.ndarray) -> float:
     """Interquartile mean: the mean of the middle 50% of the values."""
     x = np.sort(np.asarray(x, float))

@@ -158,6 +158,21 @@ def test_holm_hand_case():
     assert holm([0.3, 0.3]) == pytest.approx([0.6, 0.6])
 
 
+def test_final_return_and_final_entropy_by_hand():
+    from proxrl.analysis import final_entropy, final_return
+
+    # steps up to 300k: the last 100k are steps > 200k (the 250k and 300k rows); NaN returns are skipped
+    steps = np.array([50e3, 100e3, 150e3, 200e3, 250e3, 300e3])
+    rets = np.array([1.0, 2.0, 3.0, 4.0, np.nan, 10.0])
+    assert final_return(steps, rets) == 10.0
+    assert final_return(steps, rets, window=200_000) == pytest.approx((3.0 + 4.0 + 10.0) / 3)  # 100k is not > 100k
+    assert np.isnan(final_return(steps, np.full(6, np.nan)))
+    ent = np.array([5.0, np.nan, 1.0, 2.0, 3.0])
+    assert final_entropy(ent, last=3) == pytest.approx(2.0)
+    assert final_entropy(ent, last=4) == pytest.approx(2.0)  # the NaN is skipped, not counted
+    assert final_entropy(ent) == pytest.approx((5 + 1 + 2 + 3) / 4)
+
+
 def test_iqm_is_scipy_trim_mean():
     from proxrl.analysis import iqm
 

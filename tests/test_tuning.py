@@ -122,3 +122,9 @@ def test_run_select_final_on_a_tiny_task(tmp_path):
     report = (task.out / "REPORT.md").read_text()
     assert "best pc-ppo above best ppo" in report and "best pc-ppo above best bonus" in report
     assert (task.out / "reward.png").stat().st_size > 0 and len(lines) > 8
+    with open(task.out / "verdict.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["seed"] for r in rows] == ["5", "6"] and len(rows[0]) == 7
+    # `report` writes the same REPORT from the copied CSVs alone
+    (task.out / "REPORT.md").unlink()
+    assert tuning.cmd_report(task) == lines and (task.out / "REPORT.md").read_text() == report
