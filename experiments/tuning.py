@@ -34,7 +34,7 @@ import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_entropy, final_return, format_verdict, holm, iqm, read_metrics, verdict
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import load_spec, run_sweep, trial_finished
+from proxrl.experiments.sweep import configurations, load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -173,10 +173,21 @@ def collect(sweep: Path, dest: Path, method: str | None = None, stem: bool = Tru
     return missing
 
 
+def collected(spec: Path, method: str, dest: Path) -> bool:
+    """Whether every trial of the tuning sweep ``spec`` already has its CSV in ``dest`` (committed, say)."""
+    s = load_spec(spec)
+    stems = [Candidate(method, {**DEFAULTS[method], **ov}).stem for ov in configurations(s)]
+    return all((dest / f"{stem}_seed{seed}.csv").exists() for stem in stems for seed in s["seeds"])
+
+
 def cmd_run(task: Task, workers: int, sweeps: Path | None = None) -> list[str]:
-    """Run (or finish) every tuning sweep of ``task``; copy its runs into ``task.out/tuning``."""
+    """Run (or finish) every tuning sweep of ``task``; copy its runs into ``task.out/tuning``. A sweep whose runs
+    are all there already (committed by an earlier machine) is not run again."""
     missing = []
     for method, spec in task.specs:
+        if collected(spec, method, task.out / "tuning"):
+            print(f"{spec.name}: every run is in {task.out / 'tuning'} already", flush=True)
+            continue
         sweep = run_sweep(spec, (sweeps / spec.stem) if sweeps else _sweep_dir(spec), workers)
         missing += collect(sweep, task.out / "tuning", method)
     return missing

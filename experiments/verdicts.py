@@ -579,6 +579,50 @@ def family_rows() -> list[dict]:
     return out
 
 
+TUNED = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
+S2029 = list(range(20, 30))
+
+
+def _tuned_complete(task: str) -> bool:
+    folder = RESULTS / f"tuned_{task}"
+    return all((folder / f"{m}_seed{s}.csv").exists() for m in ("ppo", "bonus", "pc-ppo") for s in S2029)
+
+
+def tuned_rows() -> list[dict]:
+    """results/tuned_<task> (experiments/TUNING.md, section 4): each method's selected configuration on fresh seeds
+    20-29; per task the two claims "best PC-PPO above best PPO" and "... above best bonus", Holm over the two (a
+    verdict other than inconclusive needs a Holm-adjusted permutation p < 0.05), as experiments/tuning.py's REPORT.
+    A task appears once all its 30 runs are in."""
+    out = []
+    for task, env in TUNED.items():
+        if not _tuned_complete(task):
+            continue
+        folder = RESULTS / f"tuned_{task}"
+        pc = run_values(folder, "pc-ppo", S2029, "return", False)
+        vs = []
+        for b in ("ppo", "bonus"):
+            ref = run_values(folder, b, S2029, "return", False)
+            vs.append((b, verdict(pc, ref, margin=0.1 * abs(ref.mean()))))
+        adj = holm([v["p_perm"] for _, v in vs])
+        for (b, v), p in zip(vs, adj, strict=True):
+            held = v["verdict"] == "inconclusive" or p < 0.05
+            out.append(
+                {
+                    "text": f"TUNED BASELINES (fresh seeds): {env} 1M: the best PC-PPO's return above the best "
+                    + ("PPO's" if b == "ppo" else "entropy bonus's"),
+                    "folder": f"tuned_{task}",
+                    "old": "(new)",
+                    "old_cat": "inconclusive",
+                    "v": v,
+                    "new": v["verdict"] if held else "inconclusive (Holm)",
+                    "why": f"a new claim; configurations picked by the pre-stated rule (SELECTION.md); Holm p {p:.3f}",
+                    "n": 10,
+                    "seeds": "20-29",
+                }
+            )
+    return out
+
+
 def _fmt(rows: list[dict], col: str, value: float) -> str:
     return next(r[col] for r in rows if float(r[col]) == value)
 
@@ -643,7 +687,7 @@ def main() -> None:
                 "seeds": f"{c.seeds[0]}-{c.seeds[-1]}",
             }
         )
-    for r in family_rows() + task_rows():
+    for r in family_rows() + task_rows() + tuned_rows():
         r.setdefault("measure", "return")
         r.setdefault("n", 5)
         r.setdefault("seeds", "0-4")
@@ -671,6 +715,10 @@ def main() -> None:
     if pending:
         lines += ["", "Pre-registered studies not yet finished (their rows appear here once all runs are in):", ""]
         lines += [f"- {c.text} (results/{c.folder}, seeds {c.seeds[0]}-{c.seeds[-1]}; {c.note})" for c in pending]
+    waiting = [t for t in TUNED if not _tuned_complete(t)]
+    if waiting:
+        lines += ["", "Tuned baselines not yet finished (experiments/TUNING.md, section 4; seeds 20-29):", ""]
+        lines += [f"- {TUNED[t]}: results/tuned_{t}" for t in waiting]
     Path(args.out).write_text("\n".join(lines) + "\n")
     with open(Path(args.out).with_name("verdicts.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
@@ -730,8 +778,9 @@ def write_report_sections(rows: list[dict]) -> None:
     for r in rows:
         by_folder.setdefault(r["folder"], []).append(r)
     for folder, rs in by_folder.items():
-        if folder.startswith(("confirm_", "placebo_", "sb3/")):
-            continue  # their REPORTs get their own analysis (rule_report.py, placebo_report.py, sb3_replication.py)
+        if folder.startswith(("confirm_", "placebo_", "sb3/", "tuned_")):
+            continue  # their REPORTs get their own analysis (rule_report.py, placebo_report.py, sb3_replication.py,
+            # tuning.py)
         report = RESULTS / folder / "REPORT.md"
         text = report.read_text()
         if REPORT_SECTION in text:

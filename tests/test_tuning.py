@@ -99,6 +99,13 @@ def test_run_select_final_on_a_tiny_task(tmp_path):
     assert tuning.cmd_run(task, workers=2, sweeps=tmp_path / "sweeps") == []
     made = sorted(p.name for p in (task.out / "tuning").iterdir())
     assert made == ["bonus_ent0.03_seed0.csv", "pc-ppo_k0.1_decay0.99_seed0.csv", "ppo_lr0.001_logstd0_seed0.csv"]
+    # on a fresh machine (no sweep folders) the committed CSVs are enough: nothing runs again
+    assert tuning.cmd_run(task, workers=2, sweeps=tmp_path / "fresh") == [] and not (tmp_path / "fresh").exists()
+    (task.out / "tuning" / "bonus_ent0.03_seed0.csv").unlink()
+    assert not tuning.collected(specs[1][1], "bonus", task.out / "tuning")
+    assert tuning.collected(specs[0][1], "ppo", task.out / "tuning")
+    assert tuning.cmd_run(task, workers=2, sweeps=tmp_path / "sweeps") == []  # finished: copied again, not rerun
+    assert (task.out / "tuning" / "bonus_ent0.03_seed0.csv").exists()
     with pytest.raises(SystemExit, match=r"ppo_lr0.0003_logstd0 \(no .*given/ppo_seed0.csv"):
         tuning.cmd_select(task)
     tuned = task.out / "tuning"
