@@ -23,13 +23,19 @@ SECTION = "## Under the one rule"
 
 
 def write_section(report: Path, lines: list[str], heading: str = SECTION) -> None:
-    """Put ``lines`` (starting with ``heading``) at the end of ``report``, replacing what follows an earlier
-    ``heading`` there, so that the script can be run again."""
+    """Put ``lines`` (starting with ``heading``) in ``report``: in place of an earlier ``heading`` section (up to
+    the next ``## `` heading, so a section written by hand after it is kept), else at the end; the script can
+    be run again."""
     text = report.read_text() if report.exists() else ""
-    at = ("\n" + text).find("\n" + heading + "\n")  # the heading as a whole line, not a prefix of another one
-    if at >= 0:
-        text = text[:at].rstrip() + "\n"
-    report.write_text(text + ("\n" if text else "") + "\n".join(lines) + "\n")
+    block = "\n".join(lines) + "\n"
+    padded = "\n" + text  # padded[i + 1] is text[i]
+    at = padded.find("\n" + heading + "\n")  # the heading as a whole line, not a prefix of another one
+    if at < 0:
+        report.write_text(text + ("\n" if text else "") + block)
+        return
+    nxt = padded.find("\n## ", at + 1)
+    head, tail = text[:at].rstrip(), (text[nxt:] if nxt >= 0 else "")
+    report.write_text((head + "\n\n" if head else "") + block + ("\n" + tail if tail else ""))
 
 
 def parse_seeds(text: str) -> list[int]:

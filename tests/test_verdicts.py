@@ -74,3 +74,21 @@ def test_tuned_hopper_rows_agree_with_the_tuning_report():
         assert v["p_perm"] == pytest.approx(float(p), abs=5e-4) and r["n"] == 10
         assert float(p_holm) == pytest.approx(holm_small if v["p_perm"] == ps[0] else holm_large, abs=5e-4)
         assert r["new"] in ("inconclusive", "inconclusive (Holm)") or float(p_holm) < 0.05
+
+
+def test_rule_reports_section_is_replaced_in_place_and_keeps_what_follows(tmp_path):
+    """experiments/rule_report.py run again replaces its own section only: a section written by hand after it stays."""
+    from experiments.rule_report import SECTION, write_section
+
+    report = tmp_path / "REPORT.md"
+    write_section(report, [SECTION, "", "old numbers"])
+    assert report.read_text() == f"{SECTION}\n\nold numbers\n"
+    report.write_text("# Study\n\nintro\n\n" + report.read_text() + "\n## What it shows\n\nby hand\n")
+    write_section(report, [SECTION, "", "new numbers"])
+    text = report.read_text()
+    assert text == f"# Study\n\nintro\n\n{SECTION}\n\nnew numbers\n\n## What it shows\n\nby hand\n"
+    write_section(report, [SECTION, "", "new numbers"])
+    assert report.read_text() == text  # idempotent
+    (tmp_path / "B.md").write_text("# B\n\n## Under the one rule, again\n\nx\n")  # a heading it only prefixes
+    write_section(tmp_path / "B.md", [SECTION, "", "y"])
+    assert (tmp_path / "B.md").read_text().endswith(f"again\n\nx\n\n{SECTION}\n\ny\n")
