@@ -314,6 +314,17 @@ def finals(folder: Path, method: str, seeds: list[int]) -> tuple[np.ndarray, np.
 CLAIMS = (("pc-ppo", "ppo"), ("pc-ppo", "bonus"))
 
 
+def claim_verdicts(data: dict[str, tuple]) -> list[tuple[str, str, dict, float, str]]:
+    """The two return claims of :data:`CLAIMS` under the rule (margin 10% of the other method's mean), Holm over
+    the two: ``(a, b, verdict, Holm p, word)``, ``word`` inconclusive unless the Holm-adjusted p < 0.05."""
+    vs = [verdict(data[a][0], data[b][0], margin=0.1 * abs(data[b][0].mean())) for a, b in CLAIMS]
+    adj = holm([v["p_perm"] for v in vs])
+    return [
+        (a, b, v, float(p), v["verdict"] if (v["verdict"] == "inconclusive" or p < 0.05) else "inconclusive (Holm)")
+        for (a, b), v, p in zip(CLAIMS, vs, adj, strict=True)
+    ]
+
+
 def cmd_final(task: Task, workers: int, sweep_dir: Path | None = None) -> list[str]:
     """Run the final comparison (resumable), copy its runs next to SELECTION.md and write its REPORT."""
     if not task.spec_path.exists():
@@ -336,9 +347,7 @@ def cmd_report(task: Task) -> list[str]:
     Final entropy is reported beside them (margin 0.5 nats), as a secondary, uncorrected reading."""
     seeds = task.final_seeds
     data = {m: finals(task.out, m, seeds) for m in METHODS}
-    vs = [verdict(data[a][0], data[b][0], margin=0.1 * abs(data[b][0].mean())) for a, b in CLAIMS]
     ves = [verdict(data[a][1], data[b][1], margin=0.5) for a, b in CLAIMS]
-    adj = holm([v["p_perm"] for v in vs])
     with open(task.out / "verdict.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["seed", *[f"{m}_final_return" for m in METHODS], *[f"{m}_final_entropy" for m in METHODS]])
@@ -372,8 +381,7 @@ def cmd_report(task: Task) -> list[str]:
         "| claim | difference | 95% interval | perm p | Holm p | t p | TOST p | verdict |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for (a, b), v, p in zip(CLAIMS, vs, adj, strict=True):
-        word = v["verdict"] if (v["verdict"] == "inconclusive" or p < 0.05) else "inconclusive (Holm)"
+    for a, b, v, p, word in claim_verdicts(data):
         lines.append(
             f"| best {a} above best {b} | {v['diff']:+.0f} | [{v['ci'][0]:.0f}, {v['ci'][1]:.0f}] | "
             f"{v['p_perm']:.3f} | {p:.3f} | {v['p_t']:.3f} | {v['p_tost']:.3f} | **{word}** |"

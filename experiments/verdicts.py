@@ -20,12 +20,16 @@ from __future__ import annotations
 
 import argparse
 import csv
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from proxrl.analysis import final_entropy, final_return, holm, read_metrics, verdict
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from tuning import METHODS, claim_verdicts, finals  # noqa: E402  (experiments/tuning.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
@@ -585,7 +589,7 @@ S2029 = list(range(20, 30))
 
 def _tuned_complete(task: str) -> bool:
     folder = RESULTS / f"tuned_{task}"
-    return all((folder / f"{m}_seed{s}.csv").exists() for m in ("ppo", "bonus", "pc-ppo") for s in S2029)
+    return all((folder / f"{m}_seed{s}.csv").exists() for m in METHODS for s in S2029)
 
 
 def tuned_rows() -> list[dict]:
@@ -597,15 +601,8 @@ def tuned_rows() -> list[dict]:
     for task, env in TUNED.items():
         if not _tuned_complete(task):
             continue
-        folder = RESULTS / f"tuned_{task}"
-        pc = run_values(folder, "pc-ppo", S2029, "return", False)
-        vs = []
-        for b in ("ppo", "bonus"):
-            ref = run_values(folder, b, S2029, "return", False)
-            vs.append((b, verdict(pc, ref, margin=0.1 * abs(ref.mean()))))
-        adj = holm([v["p_perm"] for _, v in vs])
-        for (b, v), p in zip(vs, adj, strict=True):
-            held = v["verdict"] == "inconclusive" or p < 0.05
+        data = {m: finals(RESULTS / f"tuned_{task}", m, S2029) for m in METHODS}
+        for _, b, v, p, word in claim_verdicts(data):
             out.append(
                 {
                     "text": f"TUNED BASELINES (fresh seeds): {env} 1M: the best PC-PPO's return above the best "
@@ -614,7 +611,7 @@ def tuned_rows() -> list[dict]:
                     "old": "(new)",
                     "old_cat": "inconclusive",
                     "v": v,
-                    "new": v["verdict"] if held else "inconclusive (Holm)",
+                    "new": word,
                     "why": f"a new claim; configurations picked by the pre-stated rule (SELECTION.md); Holm p {p:.3f}",
                     "n": 10,
                     "seeds": "20-29",
