@@ -51,29 +51,31 @@ def test_sb3_replication_rows_agree_with_the_replications_own_report():
         assert e["new"] == "inconclusive" and len(e["a"]) == 10
 
 
-def test_tuned_hopper_rows_agree_with_the_tuning_report():
+@pytest.mark.parametrize("task", ["hopper", "halfcheetah"])
+def test_tuned_rows_agree_with_the_tuning_report(task):
     """The tuned-baseline claims (Holm over two), recomputed here, give the numbers experiments/tuning.py wrote
-    into results/tuned_hopper/REPORT.md; and the Holm p is twice the smaller p (two claims) by hand."""
+    into results/tuned_<task>/REPORT.md; and the Holm p is twice the smaller p (two claims) by hand."""
     import re
 
     from experiments.verdicts import tuned_rows
 
-    report = (RESULTS / "tuned_hopper" / "REPORT.md").read_text()
+    report = (RESULTS / f"tuned_{task}" / "REPORT.md").read_text()
     stated = re.findall(
         r"\| best pc-ppo above best (\w+) \| ([+-]\d+) \| \[(-?\d+), (-?\d+)\] \| (0\.\d+|1\.000) \| "
-        r"(0\.\d+|1\.000) \|",
+        r"(0\.\d+|1\.000) \| [^|]+ \| [^|]+ \| \*\*(\w+)\*\* \|",
         report,
     )
-    rows = [r for r in tuned_rows() if r["folder"] == "tuned_hopper"]
+    rows = [r for r in tuned_rows() if r["folder"] == f"tuned_{task}"]
     assert [s[0] for s in stated] == ["ppo", "bonus"] and len(rows) == 2
     ps = sorted(r["v"]["p_perm"] for r in rows)
     holm_small, holm_large = min(1.0, 2 * ps[0]), max(min(1.0, 2 * ps[0]), ps[1])  # Holm with m = 2
-    for r, (_, diff, lo, hi, p, p_holm) in zip(rows, stated, strict=True):
+    for r, (_, diff, lo, hi, p, p_holm, word) in zip(rows, stated, strict=True):
         v = r["v"]
         assert round(v["diff"]) == int(diff) and (round(v["ci"][0]), round(v["ci"][1])) == (int(lo), int(hi))
         assert v["p_perm"] == pytest.approx(float(p), abs=5e-4) and r["n"] == 10
         assert float(p_holm) == pytest.approx(holm_small if v["p_perm"] == ps[0] else holm_large, abs=5e-4)
         assert r["new"] in ("inconclusive", "inconclusive (Holm)") or float(p_holm) < 0.05
+        assert r["new"].split()[0] == word  # the same verdict in both files
 
 
 def test_rule_reports_section_is_replaced_in_place_and_keeps_what_follows(tmp_path):
