@@ -9,7 +9,8 @@ are renamed to the method they are, e.g. ``ppo-ent0.01``), the x axis in million
 the entropy in nats summed over action dimensions. ``results/robustness/heatmap.png`` becomes the paired
 difference PC-PPO - PPO per cell with the rule's 95% interval and permutation p (docs/statistics.md), on a
 diverging colour scale fitted to the cells. results/tasks has no per-run CSVs committed (runs.csv only), so its
-curves are not redrawn here.
+curves are not redrawn here; results/tuned_hopper's and tuned_halfcheetah's are drawn by
+``experiments/tuning.py report``.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ LABELS: dict[str, dict[str, str]] = {
     "new_statistics": {s: f"pc-ppo {s}" for s in ("value_variance", "marginal_action_entropy")},
     "placebo_halfcheetah": {"log_std_contrast": "placebo"},
     "placebo_drift_halfcheetah": {"linear_drift": "placebo-drift"},
+    "tuned_halfcheetah/explore_logstd": {"0.01": "pc-ppo", "0.001": "pc-ppo k=0.001"},
 }
 # study -> (reward figure, entropy figure); None: not drawn
 FILES: dict[str, tuple[str, str | None]] = {
@@ -158,6 +160,8 @@ def studies() -> list[str]:
         folder = d.parent
         rel = folder.relative_to(RESULTS).as_posix()
         if rel.split("/")[0] in ("bench", "sb3", "tasks") or not any(folder.glob("*_seed*.csv")):
+            continue
+        if rel in ("tuned_hopper", "tuned_halfcheetah"):  # experiments/tuning.py report draws these
             continue
         out.append(rel)
     return out

@@ -391,7 +391,7 @@ def cmd_report(task: Task) -> list[str]:
         lines.append(f"- best {a} above best {b}: {format_verdict(v, digits=2)}")
     groups = {m: data[m][2] for m in METHODS}
     plot_metric(groups, "episodic_return", task.out / "reward.png", "episodic return", f"{task.env}: tuned methods")
-    plot_metric(groups, "entropy", task.out / "entropy.png", "entropy (nats)", f"{task.env}: policy entropy")
+    plot_metric(groups, "entropy", task.out / "entropy.png", "", f"{task.env}: policy entropy")
     lines += ["", "![reward](reward.png)", "![entropy](entropy.png)"]
     (task.out / "REPORT.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

@@ -29,13 +29,15 @@ METHOD_COLORS: dict[str, str] = {
     "ppo-ent0.001": "#8fd18f",
     "ppo-ent0.03": "#17becf",
     "ppo-ent0.1": "#0b6e4f",
+    "bonus": "#55a868",
     "placebo": "#7f7f7f",
     "placebo-drift": "#3f3f3f",
     "a2c": "#ff7f0e",
     "pc-a2c": "#8c564b",
 }
 """The fixed colour of each method name the project's studies use (PPO blue, PC-PPO red, the entropy bonus
-green, the placebo grey); other names get a colour of their own from :func:`method_color`."""
+green, ``bonus`` the tuned bonus of results/tuned_*, the placebo grey); other names get a colour of their own
+from :func:`method_color`."""
 
 _OTHER_COLORS = ["#e377c2", "#bcbd22", "#aec7e8", "#ffbb78", "#c5b0d5", "#c49c94", "#f7b6d2", "#dbdb8d", "#393b79"]
 

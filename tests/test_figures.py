@@ -43,3 +43,16 @@ def test_plot_draws_every_seed_and_the_mean_in_millions(tmp_path, monkeypatch):
     assert len(thin) == 6 and len(thick) == 2  # 3 seeds x 2 methods, and one mean per method
     assert {c for c, _, _ in thick} == {METHOD_COLORS["ppo"], METHOD_COLORS["pc-ppo"]}
     assert max(x.max() for _, _, x in seen["lines"]) <= 1.0 + 1e-9  # x in millions of steps
+
+
+def test_figures_leaves_the_tuned_studies_to_tuning_py_and_keeps_pc_ppo_red():
+    """experiments/figures.py redraws every study but the two that experiments/tuning.py report draws (two tools
+    writing one file would disagree), and the exploratory k sweep's bare labels map to PC-PPO's colours."""
+    from experiments.figures import LABELS, studies
+
+    found = studies()
+    assert "tuned_halfcheetah/explore_logstd" in found and "halfcheetah_seeds" in found
+    assert "tuned_hopper" not in found and "tuned_halfcheetah" not in found
+    labels = LABELS["tuned_halfcheetah/explore_logstd"]
+    assert method_color(labels["0.01"]) == METHOD_COLORS["pc-ppo"] != method_color(labels["0.001"])
+    assert method_color("bonus") not in (METHOD_COLORS["ppo"], METHOD_COLORS["pc-ppo"])
