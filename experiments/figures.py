@@ -9,7 +9,8 @@ are renamed to the method they are, e.g. ``ppo-ent0.01``), the x axis in million
 the entropy in nats summed over action dimensions. ``results/robustness/heatmap.png`` becomes the paired
 difference PC-PPO - PPO per cell with the rule's 95% interval and permutation p (docs/statistics.md), on a
 diverging colour scale fitted to the cells. results/tasks has no per-run CSVs committed (runs.csv only), so its
-curves are not redrawn here; results/tuned_hopper's and tuned_halfcheetah's are drawn by
+curves are not redrawn here, nor results/aggregate's (four tasks: experiments/aggregate.py draws its profile);
+results/tuned_hopper's and tuned_halfcheetah's are drawn by
 ``experiments/tuning.py report``.
 """
 
@@ -67,6 +68,13 @@ def title_of(folder: Path) -> str:
     return first.lstrip("# ").strip()
 
 
+def _fit(title: str, suffix: str = "", width: int = 70) -> str:
+    """``title + suffix`` in at most ``width`` characters (what a figure's title line holds): the title is cut
+    with "..." so the suffix stays whole."""
+    room = width - len(suffix)
+    return (title if len(title) <= room else title[: room - 3] + "...") + suffix
+
+
 def study_figures(study: str) -> list[Path]:
     """Redraw a study's reward and entropy figures; returns the files written."""
     folder = RESULTS / study
@@ -74,13 +82,11 @@ def study_figures(study: str) -> list[Path]:
     labels = LABELS.get(study, {})
     reward, entropy = FILES.get(study, ("reward.png", "entropy.png"))
     title = title_of(folder)
-    if len(title) > 70:
-        title = title[:67] + "..."
-    plot_metric(groups, "episodic_return", folder / reward, "episodic return", title, labels=labels)
+    plot_metric(groups, "episodic_return", folder / reward, "episodic return", _fit(title), labels=labels)
     out = [folder / reward]
     unit = "policy entropy (nats, one categorical action)" if study.startswith("discrete/") else ""
     if entropy:
-        plot_metric(groups, "entropy", folder / entropy, unit, f"{title}: entropy", labels=labels)
+        plot_metric(groups, "entropy", folder / entropy, unit, _fit(title, ": entropy"), labels=labels)
         out.append(folder / entropy)
     if (folder / "fig3_entropy_bonus.png").exists():  # made by `proxrl reproduce`: the bonus runs against PPO
         bonus = {m: r for m, r in groups.items() if m == "ppo" or m.startswith("ppo-ent")}
@@ -90,7 +96,7 @@ def study_figures(study: str) -> list[Path]:
                 "log_std",
                 folder / "fig3_entropy_bonus.png",
                 "mean log-std of the policy",
-                f"{title}: entropy bonus vs none (mean log-std)",
+                _fit(title, ": entropy bonus vs none (mean log-std)"),
                 labels=labels,
             )
         else:
@@ -100,7 +106,7 @@ def study_figures(study: str) -> list[Path]:
                 "entropy",
                 folder / "fig3_entropy_bonus.png",
                 unit,
-                f"{title}: entropy bonus vs PC-PPO",
+                _fit(title, ": entropy bonus vs PC-PPO"),
                 labels=labels,
             )
         out.append(folder / "fig3_entropy_bonus.png")
@@ -159,7 +165,7 @@ def studies() -> list[str]:
     for d in sorted(RESULTS.rglob("REPORT.md")):
         folder = d.parent
         rel = folder.relative_to(RESULTS).as_posix()
-        if rel.split("/")[0] in ("bench", "sb3", "tasks") or not any(folder.glob("*_seed*.csv")):
+        if rel.split("/")[0] in ("bench", "sb3", "tasks", "aggregate") or not any(folder.glob("*_seed*.csv")):
             continue
         if rel in ("tuned_hopper", "tuned_halfcheetah"):  # experiments/tuning.py report draws these
             continue

@@ -56,3 +56,13 @@ def test_figures_leaves_the_tuned_studies_to_tuning_py_and_keeps_pc_ppo_red():
     labels = LABELS["tuned_halfcheetah/explore_logstd"]
     assert method_color(labels["0.01"]) == METHOD_COLORS["pc-ppo"] != method_color(labels["0.001"])
     assert method_color("bonus") not in (METHOD_COLORS["ppo"], METHOD_COLORS["pc-ppo"])
+
+
+def test_a_long_title_is_cut_so_its_suffix_stays_whole():
+    from experiments.figures import _fit
+
+    assert _fit("Short", ": entropy") == "Short: entropy"
+    long = "Confirmation: PPO vs PC-PPO on HalfCheetah-v5, 1M steps, seeds 10-19"  # 68 characters
+    cut = _fit(long, ": entropy")
+    assert len(cut) == 70 and cut.endswith("...: entropy") and cut.startswith(long[:58])
+    assert _fit(long) == long and _fit(long + "!!!") == long[:67] + "..."
