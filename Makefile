@@ -51,7 +51,7 @@ test: setup-test
 	$(BIN)/ruff check proxrl tests bench experiments examples
 	$(BIN)/ruff format --check proxrl tests bench experiments examples
 	$(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=15
 
 ## Build the documentation site into site/ (MkDocs, strict: a broken link or reference fails).
 docs: setup-test
