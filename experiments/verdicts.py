@@ -29,7 +29,7 @@ import numpy as np
 from proxrl.analysis import final_entropy, final_return, holm, read_metrics, verdict
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from tuning import METHODS, claim_verdicts, finals  # noqa: E402  (experiments/tuning.py)
+from tuning import METHODS, TASKS, Task, claim_verdicts, finals  # noqa: E402  (experiments/tuning.py)
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "results"
@@ -583,13 +583,8 @@ def family_rows() -> list[dict]:
     return out
 
 
-TUNED = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
-S2029 = list(range(20, 30))
-
-
-def _tuned_complete(task: str) -> bool:
-    folder = RESULTS / f"tuned_{task}"
-    return all((folder / f"{m}_seed{s}.csv").exists() for m in METHODS for s in S2029)
+def _tuned_complete(task: Task) -> bool:
+    return all((task.out / f"{m}_seed{s}.csv").exists() for m in METHODS for s in task.final_seeds)
 
 
 def tuned_rows() -> list[dict]:
@@ -598,23 +593,23 @@ def tuned_rows() -> list[dict]:
     verdict other than inconclusive needs a Holm-adjusted permutation p < 0.05), as experiments/tuning.py's REPORT.
     A task appears once all its 30 runs are in."""
     out = []
-    for task, env in TUNED.items():
+    for task in (make() for make in TASKS.values()):
         if not _tuned_complete(task):
             continue
-        data = {m: finals(RESULTS / f"tuned_{task}", m, S2029) for m in METHODS}
+        data = {m: finals(task.out, m, task.final_seeds) for m in METHODS}
         for _, b, v, p, word in claim_verdicts(data):
             out.append(
                 {
-                    "text": f"TUNED BASELINES (fresh seeds): {env} 1M: the best PC-PPO's return above the best "
+                    "text": f"TUNED BASELINES (fresh seeds): {task.env} 1M: the best PC-PPO's return above the best "
                     + ("PPO's" if b == "ppo" else "entropy bonus's"),
-                    "folder": f"tuned_{task}",
+                    "folder": task.out.name,
                     "old": "(new)",
                     "old_cat": "inconclusive",
                     "v": v,
                     "new": word,
                     "why": f"a new claim; configurations picked by the pre-stated rule (SELECTION.md); Holm p {p:.3f}",
-                    "n": 10,
-                    "seeds": "20-29",
+                    "n": len(task.final_seeds),
+                    "seeds": f"{task.final_seeds[0]}-{task.final_seeds[-1]}",
                 }
             )
     return out
@@ -712,10 +707,10 @@ def main() -> None:
     if pending:
         lines += ["", "Pre-registered studies not yet finished (their rows appear here once all runs are in):", ""]
         lines += [f"- {c.text} (results/{c.folder}, seeds {c.seeds[0]}-{c.seeds[-1]}; {c.note})" for c in pending]
-    waiting = [t for t in TUNED if not _tuned_complete(t)]
+    waiting = [t for t in (make() for make in TASKS.values()) if not _tuned_complete(t)]
     if waiting:
         lines += ["", "Tuned baselines not yet finished (experiments/TUNING.md, section 4; seeds 20-29):", ""]
-        lines += [f"- {TUNED[t]}: results/tuned_{t}" for t in waiting]
+        lines += [f"- {t.env}: results/{t.out.name}" for t in waiting]
     Path(args.out).write_text("\n".join(lines) + "\n")
     with open(Path(args.out).with_name("verdicts.csv"), "w", newline="") as fh:
         w = csv.writer(fh)
