@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector.utils import batch_space
 
-from proxrl.config import ConfigError, closest
+from proxrl.errors import ConfigError, closest
 
 __all__ = ["EnvPoolVectorEnv", "SUPPORTED", "supported_ids"]
 

@@ -21,8 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from proxrl.config import ConfigError, closest
-from proxrl.errors import ProxrlError
+from proxrl.errors import ConfigError, ProxrlError, closest
 from proxrl.fast_mujoco import MujocoVectorEnv, fast_step_supported
 
 __all__ = [

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from proxrl.config import ConfigError, closest
+from proxrl.errors import ConfigError, closest
 from proxrl.jax_envs.base import EnvState
 from proxrl.tasks import JAX_PORTS
 
