@@ -49,6 +49,7 @@ from proxrl.checkpoint import (
 from proxrl.config import TrainConfig, to_dict
 from proxrl.logger import RunLogger
 from proxrl.progress import Progress
+from proxrl.provenance import machine
 from proxrl.result import DeviceTiming, Result
 from proxrl.rows import check_update, iteration_row
 from proxrl.rundir import (
@@ -330,10 +331,11 @@ def _run_loop(
     S = len(members)
     learner = stack(templates)
     run_dirs = [Path(m.run_dir) if m.run_dir else None for m in members]
-    vers = versions()
+    vers, cpu = versions(), machine()
     run_ids = [run_id_of(d) if resume else new_run_id() for d in run_dirs] if run_dirs[0] else [None] * S
     metas = [
-        {"config": to_dict(m), "versions": vers} | spaces | {"run_id": i} for m, i in zip(members, run_ids, strict=True)
+        {"config": to_dict(m), "versions": vers, "machine": cpu} | spaces | {"run_id": i}
+        for m, i in zip(members, run_ids, strict=True)
     ]
     recent: deque[float] = deque(maxlen=20)
     histories: list[list[dict[str, float]]] = [[] for _ in members]
@@ -372,7 +374,7 @@ def _run_loop(
     if run_dirs[0] is not None:
         if S > 1:
             Path(cfg.run_dir).mkdir(parents=True, exist_ok=True)
-            group = {"config": to_dict(cfg), "seeds": [m.seed for m in members], "versions": vers}
+            group = {"config": to_dict(cfg), "seeds": [m.seed for m in members], "versions": vers, "machine": cpu}
             atomic_write_bytes(Path(cfg.run_dir) / GROUP_FILE, (json.dumps(group, indent=2) + "\n").encode())
         for d, meta in zip(run_dirs, metas, strict=True):
             d.mkdir(parents=True, exist_ok=True)

@@ -69,7 +69,7 @@ __all__ = [
 
 CONFIG_FILE = "config.json"
 
-_META_KEYS = ("config", "versions", "obs_space", "act_space", "run_id")
+_META_KEYS = ("config", "versions", "machine", "obs_space", "act_space", "run_id")
 
 
 class CheckpointFallback(UserWarning):
