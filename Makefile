@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 CORE_STAMP := $(VENV)/.installed-core
 TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: run test setup setup-test lint format docs docs-serve bench clean
+.PHONY: run test test-isa setup setup-test lint format docs docs-serve bench clean
 
 $(BIN)/python:
 	@echo ">> creating the virtual environment $(VENV) ($(PYTHON) -m venv)"
@@ -52,6 +52,12 @@ test: setup-test
 	$(BIN)/ruff format --check proxrl tests bench experiments examples
 	$(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site
 	$(BIN)/pytest -q --durations=15
+
+## The same checks with XLA's CPU instruction set capped (ISA=AVX2 by default; AVX or SSE4_2 go lower): the suite
+## must pass on any x86-64 CPU, not only on the one that recorded the golden runs (CONTRIBUTING.md, "Two CPUs").
+ISA ?= AVX2
+test-isa: setup-test
+	XLA_FLAGS="$(strip $(XLA_FLAGS) --xla_cpu_max_isa=$(ISA))" $(MAKE) --no-print-directory test
 
 ## Build the documentation site into site/ (MkDocs, strict: a broken link or reference fails).
 docs: setup-test

@@ -24,15 +24,33 @@ def _learning_config(small, algo, **kw):
     return small(**(base | kw))
 
 
-def _final_return(result):
-    rets = [m["charts/episodic_return"] for m in result.metrics[-6:]]
-    rets = [r for r in rets if r == r]
-    assert rets, "no episode finished in the last iterations"
-    return float(np.mean(rets))
+def _final_return(result, episodes: int = 5):
+    """The mean return of ``episodes`` deterministic evaluation episodes of the trained policy (seeds 100..104).
+
+    Learning is judged on the final policy itself, not on the training episodes that happened to end in
+    the last iterations: a policy that balances the pendulum for the whole window ends no episode there,
+    and that is success, not a missing measurement. Evaluation episodes run to termination or the env's
+    time limit (1,000 steps on InvertedPendulum-v5, 500 on CartPole-v1), so the value does not depend on
+    the rollout window or on the CPU's float bits beyond what the policy does."""
+    import gymnasium as gym
+
+    from proxrl.evaluate import run_episodes
+    from proxrl.policy import Policy
+
+    cfg = result.config
+    env = gym.make(cfg.env, **cfg.env_kwargs)
+    try:
+        policy = Policy(cfg, result.model, result.params, result.normalizer, env.observation_space, env.action_space)
+        returns, _ = run_episodes(policy, env, episodes, seed=100, deterministic=True)
+    finally:
+        env.close()
+    return float(np.mean(returns))
 
 
 @pytest.mark.slow
 def test_ppo_learns_inverted_pendulum(small):
+    """Learning: PPO's first rollout falls within a few steps (< 30) and its final policy balances the pendulum
+    (deterministic evaluation > 500 of the 1,000 a perfect one gets; it reaches 1,000 here)."""
     result = train(_learning_config(small, "ppo"))
     first = result.metrics[0]["charts/episodic_return"]
     assert first < 30  # a random policy balances for a few steps
@@ -41,6 +59,8 @@ def test_ppo_learns_inverted_pendulum(small):
 
 @pytest.mark.slow
 def test_pc_ppo_learns_and_large_k_keeps_entropy(small):
+    """Learning: PC-PPO's final policy balances the pendulum (evaluation > 500 of 1,000); the constraint: at
+    k = 10 the entropy drifts from its start by less than half of PPO's drift."""
     pc = train(_learning_config(small, "pc-ppo"))
     assert _final_return(pc) > 500
     ppo = train(_learning_config(small, "ppo", total_steps=8192))
@@ -54,6 +74,8 @@ def test_pc_ppo_learns_and_large_k_keeps_entropy(small):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "pc-ppo"])
 def test_categorical_policy_learns_cartpole(small, algo):
+    """Learning with a Categorical policy: the first rollout's episodes are short (< 40) and the final policy
+    keeps CartPole up (evaluation > 150 of the 500 a perfect one gets; it reaches 500 here)."""
     cfg = small(
         env="CartPole-v1",
         algo=algo,
@@ -151,6 +173,9 @@ def test_truncated_or_foreign_checkpoint_is_rejected(tmp_path, small):
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["a2c", "pc-a2c"])
 def test_a2c_learns_inverted_pendulum(small, algo):
+    """Learning with A2C: the first rollout falls within a few steps (< 30) and the final policy balances the
+    pendulum (evaluation > 150 of 1,000; it reaches 1,000 here, often without ending an episode in the last
+    iterations, which is why the final policy is evaluated rather than the last training episodes)."""
     cfg = small(
         algo=algo,
         total_steps=40_960,

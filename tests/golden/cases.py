@@ -1,9 +1,11 @@
-"""Golden runs: short trainings whose final parameters and metrics are recorded bit for bit.
+"""Golden runs: short trainings whose final parameters and metrics are recorded.
 
-``python -m tests.golden.cases --record`` writes ``tests/golden/golden.json`` from the code as it is;
-``tests/test_golden.py`` reruns every case and requires the same bytes. They were recorded before the
-0.2 refactor (the trainer rebuilt on the public proximity core), so every committed number in
-``results/`` stays valid as long as this test passes.
+``python -m tests.golden.cases --record`` writes ``tests/golden/golden.json`` (per case: the parameters'
+SHA-256 digest and every metric's ``repr``; the recording machine's CPU and releases) and
+``tests/golden/params.npz`` (the parameters themselves, float32, read with ``allow_pickle=False``) from the
+code as it is. ``tests/test_golden.py`` reruns every case: bit for bit on the machine that recorded them,
+within float32 rounding elsewhere. They were recorded before the 0.2 refactor (the trainer rebuilt on the
+public proximity core), so every committed number in ``results/`` stays valid as long as it passes.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import jax
 import numpy as np
 
 GOLDEN = Path(__file__).with_name("golden.json")
+PARAMS = Path(__file__).with_name("params.npz")
 TIMING = ("charts/sps", "charts/time")
 
 
@@ -93,6 +96,34 @@ def _digest(tree: Any) -> str:
     return h.hexdigest()
 
 
+def _leaves(tree: Any) -> list[np.ndarray]:
+    return [np.array(leaf) for leaf in jax.tree.leaves(tree)]
+
+
+def fingerprint() -> dict[str, Any]:
+    """What the float bits of a golden run depend on: the CPU (:func:`proxrl.provenance.machine`, XLA_FLAGS
+    included) and the releases (:func:`proxrl.loop.versions`, proxrl's own version left out)."""
+    from proxrl.loop import versions
+    from proxrl.provenance import machine
+
+    return {"machine": machine(), "versions": {k: v for k, v in versions().items() if k != "proxrl"}}
+
+
+def recorded_arrays(name: str) -> list[list[np.ndarray]]:
+    """The recorded parameters of case ``name``: one list of leaves per member."""
+    with np.load(PARAMS, allow_pickle=False) as z:
+        members = sorted({int(k.split("/")[1]) for k in z.files if k.split("/")[0] == name})
+        return [
+            [
+                z[k]
+                for k in sorted(
+                    (k for k in z.files if k.startswith(f"{name}/{m}/")), key=lambda k: int(k.split("/")[2])
+                )
+            ]
+            for m in members
+        ]
+
+
 def _rows(metrics: list[dict[str, float]]) -> list[dict[str, str]]:
     return [{k: repr(float(v)) for k, v in sorted(r.items()) if k not in TIMING} for r in metrics]
 
@@ -103,7 +134,11 @@ def run_case(name: str) -> dict[str, Any]:
 
     r = train(_cases()[name]())
     members = r.members or [r]
-    return {"params": [_digest(m.params) for m in members], "metrics": [_rows(m.metrics) for m in members]}
+    return {
+        "params": [_digest(m.params) for m in members],
+        "metrics": [_rows(m.metrics) for m in members],
+        "arrays": [_leaves(m.params) for m in members],
+    }
 
 
 def run_resume_case() -> dict[str, Any]:
@@ -119,12 +154,17 @@ def run_resume_case() -> dict[str, Any]:
         ckpts = sorted((tmp / "b" / "checkpoints").glob("ckpt_*.msgpack"))
         ckpts[-1].unlink()  # back to the checkpoint of iteration 2, as after a kill
         resumed = resume(tmp / "b")
-        return {"params": [_digest(straight.params), _digest(resumed.params)], "metrics": [_rows(resumed.metrics)]}
+        return {
+            "params": [_digest(straight.params), _digest(resumed.params)],
+            "metrics": [_rows(resumed.metrics)],
+            "arrays": [_leaves(straight.params), _leaves(resumed.params)],
+        }
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
 def names() -> list[str]:
+    """The golden cases, ``resume`` last."""
     return [*_cases(), "resume"]
 
 
@@ -136,10 +176,17 @@ def main(argv: list[str]) -> None:
     if "--record" not in argv:
         raise SystemExit("usage: python -m tests.golden.cases --record")
     out = {n: run(n) for n in names()}
+    arrays = {
+        f"{n}/{m}/{j}": a
+        for n, v in out.items()
+        for m, leaves in enumerate(v.pop("arrays"))
+        for j, a in enumerate(leaves)
+    }
     for n, v in out.items():
         finite = all(math.isfinite(float(x)) for rows in v["metrics"] for r in rows for x in r.values())
         print(n, v["params"][0][:12], len(v["metrics"][0]), "rows", "finite" if finite else "NON-FINITE")
-    GOLDEN.write_text(json.dumps(out, indent=1, sort_keys=True) + "\n")
+    GOLDEN.write_text(json.dumps({**out, "_recorded_on": fingerprint()}, indent=1, sort_keys=True) + "\n")
+    np.savez_compressed(PARAMS, **arrays)
 
 
 if __name__ == "__main__":
