@@ -150,6 +150,8 @@ STORAGE_ERRNOS = {
     errno.ENOSPC: "free space on that disk (or move the run directory to a disk with room)",
     errno.EDQUOT: "free space in your disk quota (or move the run directory elsewhere)",
     errno.EROFS: "make the file system writable (or copy the run directory to a writable disk and resume the copy)",
+    errno.EACCES: "give this user write permission on the run directory and its files (chmod -R u+w RUN_DIR), "
+    "or copy the run directory to a folder you own and resume the copy",
 }
 """The errors of a run directory that cannot be written, and what to do about each."""
 

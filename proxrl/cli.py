@@ -4,11 +4,14 @@ documented in --help). Errors are one line on stderr (exit status 2), never a tr
 from __future__ import annotations
 
 import dataclasses
+import errno
 import math
 import os
 import re
 import shlex
+import signal
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -159,17 +162,69 @@ class SummarizeArgs:
     """Folder written by proxrl sweep."""
 
 
-def _sweep(args: SweepArgs) -> int:
-    from proxrl.experiments.sweep import load_spec, run_sweep
+MAX_WORKERS = 1024
+"""The most --workers of a run set (trials or runs in parallel on this machine)."""
+MAX_SEEDS = 1000
+"""The most --seeds of proxrl reproduce."""
+MAX_EVAL_EPISODES = 1_000_000
+"""The most --episodes of proxrl eval."""
+MAX_EVAL_ENVS = 1024
+"""The most --num-envs of proxrl eval (each env is a simulator of its own)."""
+MAX_BINS = 10_000
+"""The most --bins of proxrl plot."""
 
+
+def _int_in(name: str, value: Any, least: int, most: int) -> None:
+    """ConfigError naming ``name`` unless ``value`` is an integer in [least, most]."""
+    if isinstance(value, bool) or not isinstance(value, int) or not least <= value <= most:
+        raise ConfigError(name, value, f"must be an integer in [{least:,}, {most:,}]")
+
+
+def _not_blank(name: str, value: str, what: str) -> None:
+    if not value.strip():
+        raise ConfigError(name, value, f"must name {what}")
+
+
+def _output_folder(name: str, value: str, what: str) -> None:
+    """ConfigError unless ``value`` names a folder that is writable or can be created (checked before any
+    work; nothing is left behind by the check)."""
+    from proxrl.rundir import check_creatable
+
+    _not_blank(name, value, what)
+    check_creatable(Path(value), name, "--" + name.replace("_", "-"))
+
+
+def _existing_folder(name: str, value: str, what: str) -> Path:
+    """``value`` as a Path; ConfigError unless it is an existing folder (``what`` says which)."""
+    _not_blank(name, value, what)
+    p = Path(value)
+    if not p.exists():
+        raise ConfigError(name, value, f"does not exist; give {what}")
+    if not p.is_dir():
+        raise ConfigError(name, value, f"is a file, not a folder; give {what}")
+    return p
+
+
+def _sweep(args: SweepArgs) -> int:
+    from proxrl.experiments.sweep import load_spec, run_sweep, sweep_units
+
+    _int_in("workers", args.workers, 1, MAX_WORKERS)
+    if args.backend != "ray" and args.ray_address is not None:
+        raise ConfigError(
+            "ray_address", args.ray_address, "applies to --backend ray only: add --backend ray, or drop --ray-address"
+        )
     import_modules(args.imports, "import")
+    spec = load_spec(args.spec)
+    out = args.out if args.out is not None else f"runs/sweeps/{spec.get('name', Path(args.spec).stem)}"
+    _output_folder("out", out, "the sweep's folder")
+    sweep_units(spec, Path(out))  # every trial's config validated before anything is written
     if args.backend == "ray":
         try:
             import ray.tune  # noqa: F401
         except ImportError as e:
             raise ConfigError("backend", "ray", f"needs Ray Tune: pip install 'proxrl[ray]' ({e})") from None
-    out = args.out or f"runs/sweeps/{load_spec(args.spec).get('name', Path(args.spec).stem)}"
     run_sweep(args.spec, out, args.workers, args.backend, args.ray_address)
+    _decided(0)
     print(f"sweep done: {out} (proxrl summarize {out})")
     return 0
 
@@ -180,10 +235,9 @@ def _summarize(args: SummarizeArgs) -> int:
 
     from proxrl.experiments.sweep import summarize_sweep
 
-    manifest = Path(args.sweep_dir) / "sweep.json"
-    if not manifest.is_file():
-        what = "does not exist" if not Path(args.sweep_dir).exists() else "holds no sweep.json"
-        raise ConfigError("sweep_dir", args.sweep_dir, f"must be a folder written by proxrl sweep ({what})")
+    folder = _existing_folder("sweep_dir", args.sweep_dir, "a folder written by proxrl sweep")
+    if not (folder / "sweep.json").is_file():
+        raise ConfigError("sweep_dir", args.sweep_dir, "must be a folder written by proxrl sweep (holds no sweep.json)")
     rows = summarize_sweep(args.sweep_dir)
     table = Table(title=f"{args.sweep_dir}: final return per configuration (best first)")
     cols = [c for c in dict.fromkeys(k for r in rows for k in r) if c != "config_id"]
@@ -199,12 +253,22 @@ def _summarize(args: SummarizeArgs) -> int:
 def _reproduce(args: ReproduceArgs, argv: list[str]) -> int:
     from proxrl.experiments.reproduce import TASKS, reproduce
 
+    _int_in("seeds", args.seeds, 1, MAX_SEEDS)
+    if args.workers is not None:
+        _int_in("workers", args.workers, 1, MAX_WORKERS)
+    if args.total_steps is not None:
+        from proxrl.config import INT64_MAX
+
+        _int_in("total_steps", args.total_steps, 1, INT64_MAX)
+    for name, value in (("methods", args.methods), ("env", args.env)):
+        if value is not None and not value:
+            raise ConfigError(name, value, f"needs at least one value (or leave --{name} out)")
     import_modules(args.imports, "import")
     task = TASKS[args.task]
     base = task.base
     if args.env_kwargs or args.imports:
         base = dataclasses.replace(base, env_kwargs=dict(args.env_kwargs), imports=tuple(args.imports))
-    out = args.out or f"runs/reproduce/{args.task}"
+    out = args.out if args.out is not None else f"runs/reproduce/{args.task}"
     done = reproduce(
         args.task,
         args.seeds,
@@ -217,19 +281,55 @@ def _reproduce(args: ReproduceArgs, argv: list[str]) -> int:
         methods=args.methods,
         command=shlex.join(["proxrl", *argv]),
     )
+    _decided(0)
     print(f"wrote {out}/REPORT.md" if done is not None else "runs done; other methods remain before the report")
     return 0
+
+
+def plot_output(out: str) -> Path:
+    """The file ``proxrl plot --out OUT`` writes: OUT itself, or OUT.png when OUT has no extension (what the
+    command prints); ConfigError for a blank name, a folder, an extension matplotlib cannot write or a
+    folder above it that cannot be created."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    from proxrl.rundir import check_creatable
+
+    _not_blank("out", out, "the image file to write (e.g. plot.png)")
+    path = Path(out)
+    if path.is_dir() or out.endswith(os.sep):
+        raise ConfigError("out", out, "is a folder; give the image file to write (e.g. plot.png)")
+    if not path.suffix:
+        path = path.with_name(path.name + ".png")
+    formats = sorted(FigureCanvasBase.get_supported_filetypes())
+    if path.suffix[1:].lower() not in formats:
+        raise ConfigError(
+            "out",
+            out,
+            f"has the extension {path.suffix!r}, which matplotlib cannot write: use one of {', '.join(formats)}",
+        )
+    try:
+        check_creatable(path.parent, "out", "--out")
+    except ConfigError as e:
+        raise ConfigError("out", out, f"its folder {path.parent} {e.allowed}") from None
+    if path.exists() and not os.access(path, os.W_OK):
+        raise ConfigError("out", out, "is a file this user cannot overwrite")
+    return path
 
 
 def _plot(args: PlotArgs) -> int:
     from proxrl.plotting import group_runs, plot_metric
 
+    if not args.run_dirs:
+        raise ConfigError("run_dirs", args.run_dirs, "give at least one run directory (or metrics CSV)")
+    _int_in("bins", args.bins, 1, MAX_BINS)
+    out = plot_output(args.out)
     groups = group_runs(args.run_dirs)
     columns = sorted({c for runs in groups.values() for m in runs for c in m})
     if not any(args.column in m for runs in groups.values() for m in runs):
         raise ConfigError("column", args.column, f"is not a metrics.csv column{closest(args.column, columns)}")
-    plot_metric(groups, args.column, args.out, args.column, args.column, bins=args.bins, per_seed=args.per_seed)
-    print(f"wrote {args.out}")
+    plot_metric(groups, args.column, out, args.column, args.column, bins=args.bins, per_seed=args.per_seed)
+    _decided(0)
+    print(f"wrote {out}")
     return 0
 
 
@@ -253,10 +353,20 @@ def _describe_steps(cfg: TrainConfig) -> str:
 
 
 def check_train_args(args: TrainArgs) -> None:
-    """ConfigError for a setting of the train command's own (--eval-every, --eval-episodes), used or not."""
+    """ConfigError for a setting of the train command's own (--eval-every, --eval-episodes, --run-dir against
+    --save), used or not."""
     for name, value, least in (("eval_every", args.eval_every, 0), ("eval_episodes", args.eval_episodes, 1)):
         if not isinstance(value, int) or isinstance(value, bool) or not least <= value <= INT32_MAX:
             raise ConfigError(name, value, f"must be an integer in [{least}, {INT32_MAX:,}]")
+    run_dir = args.config.run_dir
+    if run_dir is not None:
+        if not args.save:
+            raise ConfigError("run_dir", run_dir, "conflicts with --no-save (which writes nothing): drop one of them")
+        _not_blank(
+            "run_dir",
+            run_dir,
+            "a folder (leave --run-dir out to save in runs/ALGO-ENV-sSEED-TIME, or --no-save to save nothing)",
+        )
 
 
 def _with_eval_checkpoints(cfg: TrainConfig, every: int) -> TrainConfig:
@@ -279,8 +389,8 @@ def _resume_point(run_dir: str, checkpoint: str | None = None) -> tuple[TrainCon
     from proxrl.checkpoint import load_checkpoint
     from proxrl.rundir import resume_checkpoints, resume_config, seed_configs, starts_over
 
-    if str(run_dir) and not Path(run_dir).is_dir():
-        raise ConfigError("run_dir", run_dir, "does not exist; give the folder of a run written by proxrl train")
+    if str(run_dir):
+        _existing_folder("run_dir", str(run_dir), "the folder of a run written by proxrl train")
     cfg = resume_config(run_dir, checkpoint)
     if starts_over(seed_configs(cfg), checkpoint):
         return cfg, 0, 0
@@ -370,8 +480,11 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
     cfg = result.config
     if result.interrupted:
         step = _last(result).get("global_step", 0)
-        print(f"interrupted at {step:,.0f} steps; {kept_checkpoint(cfg)}")
+        line = f"interrupted at {step:,.0f} steps; {kept_checkpoint(cfg)}"
+        _decided(130)
+        print(line, flush=True)
         return 130
+    _decided(0)
     for r in result.members or [result]:
         last = _last(r)
         rets = [m["charts/episodic_return"] for m in r.metrics[-10:] if not math.isnan(m["charts/episodic_return"])]
@@ -394,7 +507,9 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
 
 def _stopped_now(cfg: TrainConfig, e: StopNow) -> int:
     """A second SIGINT/SIGTERM stopped the run at once: say so and what was kept; exit status 130."""
-    print(f"proxrl: {str(e).split(';')[0]}; {kept_checkpoint(cfg)}", file=sys.stderr)
+    line = f"proxrl: {str(e).split(';')[0]}; {kept_checkpoint(cfg)}"
+    _decided(130)
+    print(line, file=sys.stderr, flush=True)
     return 130
 
 
@@ -406,8 +521,13 @@ def _last(result: Any) -> dict[str, float]:
 def _eval(args: EvalArgs) -> int:
     from proxrl.evaluate import evaluate
 
+    run = _existing_folder("run_dir", args.run_dir, "the folder of a run written by proxrl train")
+    _int_in("episodes", args.episodes, 1, MAX_EVAL_EPISODES)
+    _int_in("num_envs", args.num_envs, 1, MAX_EVAL_ENVS)
+    _int_in("seed", args.seed, 0, INT32_MAX)  # Gymnasium's seeds are >= 0
+    _int_in("video_episodes", args.video_episodes, 1, args.episodes)
     import_modules(args.imports, "import")
-    if not (Path(args.run_dir) / "checkpoints").is_dir():
+    if not (run / "checkpoints").is_dir():
         raise ConfigError("run_dir", args.run_dir, "must be a run directory written by proxrl train (no checkpoints/)")
     returns, video = evaluate(
         Path(args.run_dir),
@@ -462,17 +582,86 @@ def one_line(error: BaseException) -> str:
     return "proxrl: error: " + " ".join(str(error).split())
 
 
+OS_ERROR_HINTS = {
+    errno.EACCES: "this user may not read or write it: check its permissions (ls -l) or use a folder you own",
+    errno.EPERM: "this user may not change it: check its permissions (ls -l) or use a folder you own",
+    errno.ENOSPC: "the disk is full: free space on it, or use a folder on another disk",
+    errno.EDQUOT: "your disk quota is used up: free space in it, or use a folder elsewhere",
+    errno.EROFS: "the file system is read-only: use a folder on a writable one",
+    errno.ENOENT: "it does not exist",
+    errno.ENOTDIR: "a folder above it is a file",
+    errno.EISDIR: "it is a folder",
+}
+"""What to do about an OSError of the command's files (the one-line error of :func:`os_error_message`)."""
+
+
+def os_error_message(e: OSError) -> str:
+    """One line for an OSError the command met on a file of the user's: the file, the system's reason (with
+    its errno name) and what to do. An OSError raised with a message of proxrl's own keeps it."""
+    if e.errno is None or e.strerror is None:
+        return str(e)
+    name = errno.errorcode.get(e.errno, str(e.errno))
+    where = f"{os.fsdecode(e.filename)}: " if e.filename is not None else ""
+    if e.filename2 is not None:
+        where = f"{os.fsdecode(e.filename)} -> {os.fsdecode(e.filename2)}: "
+    hint = OS_ERROR_HINTS.get(e.errno)
+    return f"{where}{e.strerror} ({name})" + (f"; {hint}" if hint else "")
+
+
+_OUTCOME: dict[str, Any] = {}
+"""The status the command has decided on (``status``), set just before it prints its last line: a signal
+after it (Ctrl-C again while the command is finishing) keeps that status and prints nothing more."""
+
+
+def _decided(status: int) -> None:
+    _OUTCOME["status"] = status
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM outside the handling of train and of the run sets (which install their own): treated as Ctrl-C."""
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise _Terminated("SIGTERM")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the proxrl command; returns the exit status (2 for an error of proxrl's, printed as one
-    line on stderr; with ``--debug`` or ``PROXRL_DEBUG=1`` it is raised with its traceback instead)."""
+    """Entry point of the proxrl command; returns the exit status (2 for an error of proxrl's or of the
+    operating system about the user's files, printed as one line on stderr; with ``--debug`` or
+    ``PROXRL_DEBUG=1`` it is raised with its traceback instead). A SIGINT or SIGTERM that the command does
+    not handle itself (before training starts, or late, after a stop was said) ends it with status 130, or
+    the status it had already decided, without a traceback."""
     debug, args = debug_requested(sys.argv[1:] if argv is None else list(argv))
+    _OUTCOME.clear()
+    term = None
+    if threading.current_thread() is threading.main_thread() and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        term = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return _command(args)
-    except (ProxrlError, FileNotFoundError) as e:
+    except (ProxrlError, OSError) as e:
         if debug:
             raise
-        print(one_line(e), file=sys.stderr)
+        print(one_line(os_error_message(e) if isinstance(e, OSError) else e), file=sys.stderr)
         return 2
+    except KeyboardInterrupt as e:
+        from proxrl.experiments.runset import RunSetInterrupted
+
+        if isinstance(e, RunSetInterrupted) and "status" not in _OUTCOME:  # a run set said what is on disk
+            _decided(130)
+            print(e.line, flush=True)
+        if debug and "status" not in _OUTCOME:
+            raise
+        if "status" not in _OUTCOME:
+            what = "SIGTERM" if isinstance(e, _Terminated) else "SIGINT"
+            line = f"proxrl: {what}: stopped (nothing was training yet); rerun the same command to start again"
+            print(line, file=sys.stderr)
+        return _OUTCOME.get("status", 130)
+    finally:
+        if argv is None:  # the command line: from here on the process only exits, and a late signal is ignored
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        elif term is not None:
+            signal.signal(signal.SIGTERM, term)
 
 
 def _command(argv: list[str]) -> int:

@@ -6,6 +6,7 @@ dimensions)."""
 
 from __future__ import annotations
 
+import csv
 import math
 import re
 import warnings
@@ -16,7 +17,16 @@ import numpy as np
 
 from proxrl.analysis import binned_curve, bootstrap_ci, read_metrics
 
-__all__ = ["group_runs", "plot_metric", "curves", "method_color", "METHOD_COLORS", "ENTROPY_LABEL"]
+__all__ = [
+    "group_runs",
+    "plot_metric",
+    "curves",
+    "method_color",
+    "figure_colors",
+    "algorithm_of",
+    "METHOD_COLORS",
+    "ENTROPY_LABEL",
+]
 
 ENTROPY_LABEL = "policy entropy (nats, summed over action dimensions)"
 """The entropy axis label: proxrl's entropy is in nats, a diagonal Gaussian's summed over its dimensions."""
@@ -54,6 +64,64 @@ def method_color(name: str) -> str:
     return _OTHER_COLORS[zlib.crc32(name.encode()) % len(_OTHER_COLORS)]
 
 
+_DEFAULT_NAME = re.compile(r"^(?P<algo>ppo|pc-ppo|a2c|pc-a2c)-(?P<env>.+)-s\d+-\d{8}-\d{6}(?:-\d+)?$")
+"""proxrl train's own run names (``runs/ppo-CartPole-v1-s0-20261222-044105``, ``-2`` when made unique)."""
+_ALGO_KEY = re.compile(r"(?:^|[_-])algo=(?P<algo>[a-z0-9-]+?)(?=$|[_,]|-[0-9a-f]{6}$)")
+"""A sweep trial's ``algo=pc-ppo`` (its config id: ``algo=pc-ppo_k=0.01-1a2b3c``)."""
+
+
+def algorithm_of(name: str) -> str | None:
+    """The method of a curve's name when it can be told: a name of :data:`METHOD_COLORS` itself or before an
+    underscore (``ppo_8x256``), the algorithm of proxrl's default run names (``ppo-CartPole-v1``, a group of
+    ``ppo-CartPole-v1-s0-<time>`` runs), or the ``algo=`` of a sweep's configuration; else None."""
+    for key in (name, name.split("_")[0]):
+        if key in METHOD_COLORS:
+            return key
+    m = _DEFAULT_NAME.match(name) or re.match(r"^(?P<algo>pc-ppo|pc-a2c|ppo|a2c)-(?P<env>[A-Za-z].*-v\d+)$", name)
+    if m:
+        return m.group("algo")
+    m = _ALGO_KEY.search(name)
+    return m.group("algo") if m else None
+
+
+def _shades(color: str) -> list[str]:
+    """Lighter and darker versions of ``color`` (for a second curve of the same method in one figure)."""
+    from matplotlib.colors import to_hex, to_rgb
+
+    rgb = np.array(to_rgb(color))
+    out = []
+    for f in (0.45, -0.4, 0.7, -0.65, 0.25, -0.2, 0.85):
+        out.append(to_hex(rgb + (1 - rgb) * f if f > 0 else rgb * (1 + f)))
+    return out
+
+
+def figure_colors(names: Sequence[str]) -> dict[str, str]:
+    """A distinct colour for each curve of one figure, by method: a method of :data:`METHOD_COLORS` (told
+    by :func:`algorithm_of`) keeps its colour (PPO blue, PC-PPO red), a second curve of the same method gets
+    a lighter or darker shade of it, and other names the colour :func:`method_color` gives them unless another
+    curve of the figure has it already (then the next free one). No two curves share a colour."""
+    import matplotlib
+
+    used: set[str] = set()
+    fixed = {n: METHOD_COLORS[a] for n in names if (a := algorithm_of(n)) in METHOD_COLORS}
+    taken_by_methods = set(fixed.values())
+    spare = _OTHER_COLORS + [c for c in matplotlib.colormaps["tab20"].colors]
+    spare = [matplotlib.colors.to_hex(c) for c in spare]
+    out: dict[str, str] = {}
+    for n in names:
+        if n in fixed:
+            options = [fixed[n], *_shades(fixed[n])]
+        else:
+            options = [method_color(n), *spare]
+            options = [c for c in options if c not in taken_by_methods] or options
+        color = next((c for c in options if c not in used), None)
+        if color is None:  # more curves than colours: spread the rest over the hue circle
+            color = matplotlib.colors.to_hex(matplotlib.colormaps["hsv"](len(used) / (len(names) + 1)))
+        used.add(color)
+        out[n] = color
+    return out
+
+
 _SEED = re.compile(r"[_-]seed\d+$")
 _SEED_DIR = re.compile(r"^seed\d+$")
 
@@ -74,7 +142,7 @@ def group_runs(paths: Sequence[Path | str]) -> dict[str, list[dict[str, np.ndarr
     for p in map(Path, paths):
         if p.is_dir() and not (p / "metrics.csv").exists() and _seed_dirs(p):
             for d in _seed_dirs(p):
-                groups.setdefault(p.name, []).append(read_metrics(d / "metrics.csv"))
+                groups.setdefault(p.name, []).append(_read_run(d / "metrics.csv"))
             continue
         csv_path = p / "metrics.csv" if p.is_dir() else p
         if not csv_path.exists():
@@ -83,9 +151,30 @@ def group_runs(paths: Sequence[Path | str]) -> dict[str, list[dict[str, np.ndarr
         if p.is_file() and stem == "metrics":
             stem = p.parent.name
             p = p.parent
-        name = p.resolve().parent.name if _SEED_DIR.match(stem) else _SEED.sub("", stem)
-        groups.setdefault(name, []).append(read_metrics(csv_path))
+        default = _DEFAULT_NAME.match(stem)
+        if default:  # proxrl train's own names: the seeds of one algorithm on one env are one group
+            name = f"{default.group('algo')}-{default.group('env')}"
+        else:
+            name = p.resolve().parent.name if _SEED_DIR.match(stem) else _SEED.sub("", stem)
+        groups.setdefault(name, []).append(_read_run(csv_path))
     return groups
+
+
+def _read_run(csv_path: Path) -> dict[str, np.ndarray]:
+    """A run's metrics.csv; ConfigError naming the file when it is not one proxrl wrote (another CSV, a text
+    or binary file) or holds no row yet."""
+    from proxrl.errors import ConfigError
+
+    try:
+        m = read_metrics(csv_path)
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, csv.Error) as e:
+        why = f"{type(e).__name__}: {' '.join(str(e).split())[:120]}"
+        raise ConfigError("run_dirs", str(csv_path), f"is not a metrics.csv written by proxrl ({why})") from None
+    if not m:
+        raise ConfigError("run_dirs", str(csv_path), "holds no rows yet (the run has not finished an iteration)")
+    if "global_step" not in m:
+        raise ConfigError("run_dirs", str(csv_path), "is not a metrics.csv written by proxrl (no global_step column)")
+    return m
 
 
 def curves(runs: Sequence[Mapping[str, np.ndarray]], column: str, edges: np.ndarray) -> np.ndarray:
@@ -124,8 +213,9 @@ def plot_metric(
     The bins are ``bin_steps`` wide, or ``bins`` bins over the longest run (never narrower than the runs'
     step between rows); each point is drawn at the mean step of its rows and bins without data are
     skipped, so short runs draw as lines too. The x axis is in millions of environment steps. Each group
-    is drawn in :func:`method_color` of its name, or of ``labels[name]`` (the method's project-wide name,
-    also its legend entry). An entropy axis gets its unit."""
+    is drawn in the colour :func:`figure_colors` gives its name, or ``labels[name]`` (the method's
+    project-wide name, also its legend entry): its method's, and never one another curve of the figure has.
+    An entropy axis gets its unit."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -136,9 +226,10 @@ def plot_metric(
         ylabel = ENTROPY_LABEL
     edges = _edges(groups, bins, bin_steps)
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    colors = figure_colors([labels.get(name, name) for name in groups])
     for name, runs in groups.items():
         label = labels.get(name, name)
-        color = method_color(label)
+        color = colors[label]
         c = curves(runs, column, edges)
         with warnings.catch_warnings():  # bins where no run finished an episode stay NaN
             warnings.simplefilter("ignore", RuntimeWarning)

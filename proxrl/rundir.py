@@ -302,22 +302,23 @@ def check_run_dir(cfg: TrainConfig, resume: bool) -> None:
         )
 
 
-def check_creatable(run_dir: Path) -> None:
+def check_creatable(run_dir: Path, field: str = "run_dir", flag: str = "--run-dir") -> None:
     """ConfigError naming ``run_dir`` and the reason unless it is a writable directory or can be created:
     it is a file, a folder above it is a file, or the system refuses (a read-only or virtual file system
-    such as /proc, no permission). Tried by creating it; the folders made are removed again."""
+    such as /proc, no permission). Tried by creating it; the folders made are removed again. ``field`` and
+    ``flag`` name the setting in the message (``out`` / ``--out`` for a sweep's or a reproduction's folder)."""
     run_dir = Path(run_dir)
     if run_dir.is_dir():
         if not os.access(run_dir, os.W_OK | os.X_OK):
-            raise ConfigError("run_dir", str(run_dir), "is a directory this user cannot write to")
+            raise ConfigError(field, str(run_dir), "is a directory this user cannot write to")
         return
     if run_dir.exists():
-        raise ConfigError("run_dir", str(run_dir), "is a file, not a directory; choose another --run-dir")
+        raise ConfigError(field, str(run_dir), f"is a file, not a directory; choose another {flag}")
     missing = [d for d in (run_dir, *run_dir.parents) if not d.exists()]
     try:
         run_dir.mkdir(parents=True)
     except OSError as e:
-        raise ConfigError("run_dir", str(run_dir), _why_not_created(run_dir, e)) from None
+        raise ConfigError(field, str(run_dir), _why_not_created(run_dir, e)) from None
     for d in missing:  # innermost first; one that another process filled meanwhile stays
         with contextlib.suppress(OSError):
             d.rmdir()

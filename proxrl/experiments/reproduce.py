@@ -37,9 +37,10 @@ from proxrl.analysis import (
     iqm,
     read_metrics,
 )
-from proxrl.config import ConfigError, PPOConfig, TrainConfig
+from proxrl.config import ConfigError, PPOConfig, TrainConfig, validate
 from proxrl.experiments.runset import Unit, run_units, unit_status
 from proxrl.plotting import plot_metric
+from proxrl.rundir import check_creatable
 
 __all__ = ["DISCRETE_METHODS", "HOPPER_METHODS", "TASKS", "reproduce", "reproduce_hopper", "summarize", "task_units"]
 
@@ -132,13 +133,22 @@ def reproduce(
     With fewer than :data:`MIN_SEEDS_FOR_VERDICTS` seeds the report has the table and the curves but
     no verdicts on the paper's claims.
     """
+    if task not in TASKS:
+        raise ConfigError("task", task, f"must be one of {', '.join(TASKS)}")
     spec = TASKS[task]
     unknown = set(methods or ()) - set(spec.methods)
     if unknown:
         raise ConfigError("methods", sorted(unknown), f"must be among {', '.join(spec.methods)}")
-    total_steps = total_steps or spec.total_steps
-    out = Path(out or f"runs/reproduce/{task}")
-    runs_dir = Path(runs_dir or f"runs/reproduce-{task}")
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError("seeds", seeds, "must be an integer >= 1 (seeds per method)")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError("workers", workers, "must be an integer >= 1 (runs in parallel)")
+    total_steps = spec.total_steps if total_steps is None else total_steps  # 0 is an error, not the default
+    for name, folder in (("out", out), ("runs_dir", runs_dir)):
+        if folder is not None and not str(folder).strip():
+            raise ConfigError(name, str(folder), "must name a folder")
+    out = Path(f"runs/reproduce/{task}" if out is None else out)
+    runs_dir = Path(f"runs/reproduce-{task}" if runs_dir is None else runs_dir)
     envs = envs or spec.envs
     base = base or spec.base
     many = len(envs) > 1
@@ -146,8 +156,12 @@ def reproduce(
         env: task_units(spec.methods, seeds, total_steps, runs_dir / env if many else runs_dir, env, base)
         for env in envs
     }
-    t0 = time.time()
     chosen = [u for us in units.values() for u in us if methods is None or u.method in methods]
+    for name, folder in (("out", out), ("runs_dir", runs_dir)):  # before any work; nothing left behind
+        check_creatable(folder, name, "--" + name.replace("_", "-"))
+    for u in chosen:  # every run's config, before the first one trains
+        validate(u.config)
+    t0 = time.time()
     run_units(chosen, workers or os.cpu_count() or 1)
     wall = time.time() - t0
     if methods is not None and any(unit_status(u) != "done" for us in units.values() for u in us):

@@ -47,8 +47,8 @@ from typing import Any
 import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_return, iqm, read_metrics
-from proxrl.config import ConfigError, TrainConfig, closest, from_dict, to_dict, validate
-from proxrl.experiments.runset import Unit, run_units
+from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest, from_dict, to_dict, validate
+from proxrl.experiments.runset import RunSetInterrupted, Unit, interrupted_line, run_units
 
 __all__ = ["load_spec", "apply_overrides", "sweep_units", "run_sweep", "summarize_sweep", "trial_finished"]
 
@@ -73,15 +73,43 @@ def _set(obj: Any, path: list[str], value: Any, full: str) -> Any:
     return dataclasses.replace(obj, **{head: _set(getattr(obj, head), path[1:], value, full)})
 
 
+SECTIONS = ("base", "grid", "configs", "random")
+"""The parts of a spec that say what to train (one of them at least)."""
+
+
 def load_spec(path: Path | str) -> dict[str, Any]:
-    """Read and check a sweep spec."""
+    """Read and check a sweep spec: UTF-8 TOML, not empty, every key of the right type (ConfigError naming
+    it otherwise). The config values themselves are checked by :func:`sweep_units` (``validate``)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError("spec", str(path), "is a folder; give the TOML spec file (see docs/sweeps.md)")
     try:
-        spec = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as e:
+        data = path.read_bytes()
+    except OSError as e:
+        raise ConfigError("spec", str(path), f"must be a readable TOML file ({e.strerror or e})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            "spec",
+            str(path),
+            f"is not UTF-8 text (byte {data[e.start]:#04x} at offset {e.start}): a spec is a TOML file",
+        ) from None
+    try:
+        spec = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
         raise ConfigError("spec", str(path), f"must be a readable TOML file ({e})") from None
-    unknown = set(spec) - {"name", "seeds", "base", "grid", "configs", "random", "exclude"}
+    unknown = set(spec) - {"name", "seeds", *SECTIONS, "exclude"}
     if unknown:
         raise ConfigError("spec", sorted(unknown), "allowed keys are name, seeds, base, grid, configs, random, exclude")
+    if not any(spec.get(k) for k in SECTIONS):
+        raise ConfigError(
+            "spec",
+            str(path),
+            "says nothing to train: give a [base] table, a [grid], [[configs]] or [random] (an empty spec would "
+            "train proxrl's default run, 1M steps of Hopper-v5); see docs/sweeps.md",
+        )
+    _check_spec_types(spec)
     listed = spec.get("configs", [])
     if not isinstance(listed, list) or not all(isinstance(c, dict) and c for c in listed):
         raise ConfigError("configs", listed, "must be a list of non-empty tables ([[configs]]) of config fields")
@@ -97,6 +125,55 @@ def load_spec(path: Path | str) -> dict[str, Any]:
             if key not in grid:
                 raise ConfigError(f"exclude.{key}", e[key], f"must be a grid key{closest(key, list(grid))}")
     return spec
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _check_spec_types(spec: dict[str, Any]) -> None:
+    """ConfigError for a key of the spec's own of the wrong type: name, seeds, the tables, [random]'s n,
+    sample_seed and distributions."""
+    name = spec.get("name")
+    if name is not None and (not isinstance(name, str) or not name.strip() or "/" in name or name in (".", "..")):
+        raise ConfigError("name", name, "must be a non-empty string usable as a folder name (no '/')")
+    if "seeds" in spec:
+        seeds = spec["seeds"]
+        if not isinstance(seeds, list) or not seeds:
+            raise ConfigError("seeds", seeds, "must be a non-empty list of integers, e.g. seeds = [0, 1, 2]")
+        bad = [s for s in seeds if not _is_int(s) or not 0 <= s <= INT32_MAX]
+        if bad:
+            raise ConfigError("seeds", seeds, f"must be integers in [0, {INT32_MAX:,}] (not {bad[0]!r})")
+        if len(set(seeds)) < len(seeds):
+            raise ConfigError("seeds", seeds, "must not repeat a seed (two trials would share one run directory)")
+    for key, kind in (("base", "a table ([base])"), ("grid", "a table ([grid])"), ("random", "a table ([random])")):
+        if key in spec and not isinstance(spec[key], dict):
+            raise ConfigError(key, spec[key], f"must be {kind} of config fields")
+    rand = spec.get("random", {})
+    if "n" in rand and (not _is_int(rand["n"]) or not 1 <= rand["n"] <= 100_000):
+        raise ConfigError("random.n", rand["n"], "must be an integer in [1, 100,000]")
+    if "sample_seed" in rand and (not _is_int(rand["sample_seed"]) or rand["sample_seed"] < 0):
+        raise ConfigError("random.sample_seed", rand["sample_seed"], "must be an integer >= 0")
+    for key, dist in rand.items():
+        if key in ("n", "sample_seed"):
+            continue
+        _check_distribution(key, dist)
+
+
+def _check_distribution(key: str, dist: Any) -> None:
+    shapes = "{log_uniform = [lo, hi]}, {uniform = [lo, hi]} or {choice = [...]}"
+    if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in ("log_uniform", "uniform", "choice"):
+        raise ConfigError(f"random.{key}", dist, f"must be {shapes}")
+    kind, values = next(iter(dist.items()))
+    if kind == "choice":
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"random.{key}", dist, "choice must be a non-empty list")
+        return
+    ok = isinstance(values, list) and len(values) == 2 and all(_is_int(v) or isinstance(v, float) for v in values)
+    if not ok or not all(math.isfinite(v) for v in values) or not values[0] < values[1]:
+        raise ConfigError(f"random.{key}", dist, f"{kind} must be [lo, hi], two finite numbers with lo < hi")
+    if kind == "log_uniform" and values[0] <= 0:
+        raise ConfigError(f"random.{key}", dist, "log_uniform needs lo > 0")
 
 
 def _sample(rng: np.random.Generator, dist: dict[str, Any], key: str) -> Any:
@@ -180,7 +257,10 @@ def run_sweep(
     elif backend == "ray":
         from proxrl.experiments.ray_backend import run_units_ray
 
-        run_units_ray([u for u, _ in units], ray_address)
+        try:
+            run_units_ray([u for u, _ in units], ray_address)
+        except KeyboardInterrupt:  # Ray Tune stops its trials on Ctrl-C; say what is on disk as locally
+            raise RunSetInterrupted(interrupted_line([u for u, _ in units])) from None
     else:
         raise ConfigError("backend", backend, "must be local or ray")
     return out
@@ -195,7 +275,14 @@ def trial_finished(metrics: dict[str, np.ndarray], cfg: TrainConfig) -> bool:
 def summarize_sweep(out: Path | str, window_fraction: float = 0.1) -> list[dict[str, Any]]:
     """Per configuration: finished trials, final return mean / IQM / 95% CI; writes OUT/summary.csv, best first."""
     out = Path(out)
-    manifest = json.loads((out / "sweep.json").read_text())
+    try:
+        manifest = json.loads((out / "sweep.json").read_text())
+        trials = manifest["trials"]
+        if not isinstance(trials, list) or not all(isinstance(t, dict) and "run_dir" in t for t in trials):
+            raise TypeError("its trials are not a list of run directories")
+    except (ValueError, KeyError, TypeError) as e:
+        why = f"holds a sweep.json that proxrl sweep did not write ({type(e).__name__}: {e})"
+        raise ConfigError("sweep_dir", str(out), why) from None
     groups: dict[str, dict[str, Any]] = {}
     for t in manifest["trials"]:
         csv_path = Path(t["run_dir"]) / "metrics.csv"
