@@ -1,0 +1,47 @@
+"""The persistent compilation cache covers every compile: a second identical run compiles nothing (issue 36)."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+_RUN = """
+import json
+from jax import monitoring
+
+counts = {"requests": 0, "hits": 0}
+
+
+def on_event(name, **kwargs):
+    if name == "/jax/compilation_cache/compile_requests_use_cache":
+        counts["requests"] += 1
+    elif name == "/jax/compilation_cache/cache_hits":
+        counts["hits"] += 1
+
+
+monitoring.register_event_listener(on_event)
+from proxrl import PPOConfig, TrainConfig, train
+
+ppo = PPOConfig(num_steps=64, num_minibatches=2, num_epochs=1)
+train(TrainConfig(env="CartPole-v1", algo="pc-ppo", total_steps=256, num_envs=2, ppo=ppo, progress=False,
+                  tensorboard=False))
+print(json.dumps(counts))
+"""
+
+
+def _run(cache: Path) -> dict[str, int]:
+    env = {**os.environ, "PROXRL_JAX_CACHE": str(cache)}
+    root = Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(root), env.get("PYTHONPATH", "")]))
+    out = subprocess.run([sys.executable, "-c", _RUN], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_second_identical_run_compiles_nothing(tmp_path):
+    """The first process compiles and fills the cache; the second takes every executable from it."""
+    first = _run(tmp_path / "cache")
+    assert first["requests"] > 10 and first["hits"] == 0, first
+    second = _run(tmp_path / "cache")
+    assert second["requests"] == first["requests"] and second["hits"] == second["requests"], (first, second)
