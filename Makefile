@@ -39,9 +39,20 @@ ARGS ?=
 ## Train PC-PPO on Hopper-v5 with the defaults (1M steps) into $(RUN_DIR); run again to resume it.
 ## Ctrl-C writes a checkpoint and ends without a make error: the shell of the recipe traps SIGINT (so it outlives
 ## the trainer, which handles it) and turns the trainer's status 130 ("interrupted, checkpoint written") into 0.
+## On an existing run, ARGS go to `proxrl resume` as far as it takes them (--total-steps); the rest are ignored,
+## and one line says so and how to start afresh.
 run: setup
 	@trap 'true' INT; if [ -d $(RUN_DIR)/checkpoints ] && ls $(RUN_DIR)/checkpoints/ckpt_*.msgpack >/dev/null 2>&1; then \
-		$(BIN)/proxrl resume $(RUN_DIR); \
+		set -- $(ARGS); keep=""; drop=""; \
+		while [ $$# -gt 0 ]; do \
+			case "$$1" in \
+				--total-steps=*) keep="$$keep $$1"; shift;; \
+				--total-steps) if [ $$# -ge 2 ]; then keep="$$keep $$1 $$2"; shift 2; else drop="$$drop $$1"; shift; fi;; \
+				*) drop="$$drop $$1"; shift;; \
+			esac; \
+		done; \
+		if [ -n "$$drop" ]; then echo "make run: ARGS$$drop ignored: $(RUN_DIR) holds a run, which resumes with its own settings (resume takes --total-steps); to start afresh: make run RUN_DIR=runs/another ARGS=\"...\" (or move $(RUN_DIR) aside)"; fi; \
+		$(BIN)/proxrl resume $(RUN_DIR) $$keep; \
 	else \
 		$(BIN)/proxrl train --env Hopper-v5 --algo pc-ppo --run-dir $(RUN_DIR) $(ARGS); \
 	fi; rc=$$?; if [ $$rc -eq 130 ]; then exit 0; fi; exit $$rc

@@ -299,3 +299,41 @@ def test_plot_of_default_runs_draws_one_curve_per_algorithm_in_its_colour(tmp_pa
         ("ppo-CartPole-v1 (n=2)", METHOD_COLORS["ppo"]),
         ("pc-ppo-CartPole-v1 (n=1)", METHOD_COLORS["pc-ppo"]),
     ]
+
+
+# --- make run ARGS=... on an existing run
+
+
+def test_make_run_on_an_existing_run_passes_total_steps_and_says_what_it_ignored(tmp_path):
+    import dataclasses
+    import subprocess
+
+    from proxrl.config import PPOConfig, TrainConfig
+
+    bin_dir = Path(sys.executable).parent
+    if not (bin_dir / "proxrl").exists():
+        pytest.skip("the proxrl script is not installed next to this Python (pip install -e .)")
+    run = tmp_path / "run"
+    ppo = PPOConfig(num_steps=32, num_minibatches=2, num_epochs=1)
+    cfg = TrainConfig(env="CartPole-v1", algo="ppo", num_envs=2, total_steps=128, ppo=ppo, run_dir=str(run))
+    proxrl.train.train(dataclasses.replace(cfg, progress=False, tensorboard=False))
+    (tmp_path / "installed").touch()  # newer than pyproject.toml: make's set-up has nothing to do
+    root = Path(__file__).resolve().parents[1]
+
+    def make(args: str) -> str:
+        cmd = ["make", "--no-print-directory", "-C", str(root), "run", f"BIN={bin_dir}"]
+        cmd += [f"CORE_STAMP={tmp_path / 'installed'}", f"RUN_DIR={run}", f"ARGS={args}"]
+        env = dict(os.environ) | {"PYTHONPATH": str(root)}
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300, check=False)
+        assert p.returncode == 0 and "Traceback" not in p.stderr, p.stdout + p.stderr
+        return p.stdout
+
+    out = make("--seed 3 --total-steps=256 --env Hopper-v5")  # one call: what resume takes, and the rest
+    ignored = [line for line in out.splitlines() if line.startswith("make run: ARGS")]
+    assert ignored == [
+        f"make run: ARGS --seed 3 --env Hopper-v5 ignored: {run} holds a run, which resumes with its own settings "
+        f'(resume takes --total-steps); to start afresh: make run RUN_DIR=runs/another ARGS="..." (or move {run} aside)'
+    ], out
+    assert "resumed from checkpoint 2 at step 128" in out, out
+    rows = (run / "metrics.csv").read_text().splitlines()
+    assert [r.split(",")[1] for r in rows[1:]] == ["1", "2", "3", "4"]
