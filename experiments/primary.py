@@ -1,0 +1,262 @@
+"""The primary family of issue 35 (experiments/PRIMARY.md): its measures, its claims and its equal-terms tuning.
+
+    .venv/bin/python experiments/power.py                      # the power analysis (results/primary/POWER.md)
+    PYTHONPATH=. nice -n 19 .venv/bin/python experiments/primary.py run --task hopper --stage 1 --workers 2
+
+This module holds what PRIMARY.md fixes in advance, so that the power analysis, the tuning and the final
+analysis read the same definitions:
+
+* :func:`smoothed_return` and :func:`max_drawdown`: the stability measure of claim (a);
+* :data:`CLAIMS`, :data:`WINDOW`, :data:`ENTROPY_LAST`: the family and its windows;
+* the equal-terms tuning (stage 1: lr x initial log-std for both methods, 10 tuning seeds; stage 2: each
+  method's own exploration knob on top of its stage-1 cell, the same number of runs), built from
+  ``experiments/tuning.py``'s :class:`Candidate` and sweep machinery rather than a second runner.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from proxrl.analysis import final_entropy, final_return, read_metrics
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+# The windows every primary measure uses (PRIMARY.md, "Measures").
+WINDOW = 100_000  # final return: mean episodic return over the last 100k environment steps
+ENTROPY_LAST = 20  # final entropy: mean of the last 20 iterations (nats, summed over action dimensions)
+SMOOTH = 100_000  # stability: the return smoothed over the trailing 100k steps, from step 100k on
+
+TASKS = ("hopper", "halfcheetah")
+ENVS = {"hopper": "Hopper-v5", "halfcheetah": "HalfCheetah-v5"}
+# The family: (claim id, measure, direction of the paper's claim for PC-PPO minus PPO). Holm runs over all six
+# (3 claims x 2 tasks) and over nothing else.
+CLAIMS = (
+    ("a", "drawdown", -1),  # (a) more stable learning: a smaller largest drop from the running best
+    ("b", "final_return", +1),  # (b) a higher final return
+    ("c", "final_entropy", +1),  # (c) more exploration: a higher final entropy
+)
+FAMILY = [(task, cid, measure, direction) for task in TASKS for cid, measure, direction in CLAIMS]
+
+
+def smoothed_return(steps: np.ndarray, returns: np.ndarray, window: int = SMOOTH) -> tuple[np.ndarray, np.ndarray]:
+    """The return smoothed over the trailing ``window`` steps: at each iteration's step ``t >= window``, the mean of
+    the finite episodic returns logged at steps in ``(t - window, t]``. Returns ``(t, S_t)``."""
+    steps, returns = np.asarray(steps, float), np.asarray(returns, float)
+    ok = np.isfinite(returns)
+    csum = np.concatenate([[0.0], np.cumsum(np.where(ok, returns, 0.0))])
+    ccnt = np.concatenate([[0], np.cumsum(ok)])
+    keep = steps >= window
+    hi = np.arange(1, len(steps) + 1)  # rows [lo, hi) are in the window of row hi - 1
+    lo = np.searchsorted(steps, steps - window, side="right")
+    cnt = ccnt[hi] - ccnt[lo]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = (csum[hi] - csum[lo]) / cnt
+    s[cnt == 0] = np.nan
+    return steps[keep], s[keep]
+
+
+def max_drawdown(steps: np.ndarray, returns: np.ndarray, window: int = SMOOTH) -> float:
+    """Claim (a)'s stability measure: the largest drop of the smoothed return below its running best,
+    ``max_t (max_{s <= t} S_s - S_t)`` over ``t >= window`` (0 for a curve that never falls). Return units."""
+    _, s = smoothed_return(steps, returns, window)
+    s = s[np.isfinite(s)]
+    if len(s) == 0:
+        return float("nan")
+    return float((np.maximum.accumulate(s) - s).max())
+
+
+def measures(path: Path) -> dict[str, float]:
+    """The three primary measures of one run's metrics.csv."""
+    m = read_metrics(path)
+    return {
+        "final_return": final_return(m["global_step"], m["episodic_return"], WINDOW),
+        "final_entropy": final_entropy(m["entropy"], ENTROPY_LAST),
+        "drawdown": max_drawdown(m["global_step"], m["episodic_return"]),
+    }
+
+
+# ---- the equal-terms tuning (PRIMARY.md, "Tuning") -------------------------------------------------------------
+
+GRID = [(lr, ls) for lr in (1e-4, 3e-4, 1e-3) for ls in (-1.0, 0.0, 0.5)]  # stage 1, both methods
+TUNING_SEEDS = list(range(10))
+# Stage 2, on top of each method's own stage-1 cell, 4 configurations x 10 seeds each: its exploration knob.
+STAGE2 = {
+    "ppo": [{"ppo.ent_coef": c} for c in (0.0003, 0.001, 0.003, 0.01)],
+    "pc-ppo": [{"proximity.k": k, "proximity.decay": d} for k in (0.003, 0.03) for d in (0.99, 0.999)],
+}
+METHODS = ("ppo", "pc-ppo")
+OUT = ROOT / "results" / "primary"
+SPEC1 = {t: {m: ROOT / "experiments" / f"primary_tune_{t}_{m.replace('-', '')}.toml" for m in METHODS} for t in TASKS}
+
+
+def stage2_spec(task: str) -> Path:
+    return ROOT / "experiments" / f"primary_tune_{task}_stage2.toml"
+
+
+def final_spec(task: str) -> Path:
+    return ROOT / "experiments" / f"primary_final_{task}.toml"
+
+
+def _stem(method: str, overrides: dict) -> str:
+    from tuning import DEFAULTS, Candidate
+
+    base = {"algo": "pc-ppo" if method == "pc-ppo" else "ppo"}
+    if method == "pc-ppo":
+        base |= {k: v for k, v in DEFAULTS["pc-ppo"].items() if k != "algo"}
+    return Candidate("pc-ppo" if method == "pc-ppo" else "ppo", {**base, **overrides}).stem
+
+
+def stage1_stem(method: str, lr: float, ls: float) -> str:
+    """``ppo_lr0.001_logstd-1`` / ``pc-ppo_k0.01_decay0.99_lr0.001_logstd-1``: the CSV names of
+    results/primary/<task>/tuning."""
+    return _stem(method, {"ppo.learning_rate": lr, "policy.log_std_init": ls})
+
+
+def _committed(task: str, method: str, lr: float, ls: float, seed: int) -> Path | float | None:
+    """Where a stage-1 tuning run committed by an earlier study is: a CSV path, or a final return from a table."""
+    res = ROOT / "results"
+    default, cell = (lr, ls) == (3e-4, 0.0), (lr, ls) == (1e-3, -1.0)
+    if task == "hopper":
+        if default:
+            return res / "hopper" / f"{method}_seed{seed}.csv"
+        if cell:
+            return res / "hopper_cell_seeds" / f"{method}_seed{seed}.csv"
+        if seed < 5:
+            with open(res / "robustness" / "runs.csv", newline="") as fh:
+                for r in csv.DictReader(fh):
+                    if (r["method"], float(r["learning_rate"]), float(r["log_std_init"]), int(r["seed"])) == (
+                        method,
+                        lr,
+                        ls,
+                        seed,
+                    ):
+                        return float(r["final_return"])
+        return None
+    if default:
+        return res / "halfcheetah_seeds" / f"{method}_seed{seed}.csv"
+    if method == "ppo" and seed < 5:
+        return res / "tuned_halfcheetah" / "tuning" / f"{stage1_stem('ppo', lr, ls)}_seed{seed}.csv"
+    return None
+
+
+def stage1_value(task: str, method: str, lr: float, ls: float, seed: int) -> float:
+    """Final return of one stage-1 tuning run (this study's CSV first, else the earlier study's)."""
+    mine = OUT / task / "tuning" / f"{stage1_stem(method, lr, ls)}_seed{seed}.csv"
+    src = mine if mine.exists() else _committed(task, method, lr, ls, seed)
+    if src is None:
+        raise FileNotFoundError(mine)
+    if isinstance(src, float):
+        return src
+    m = read_metrics(src)
+    return final_return(m["global_step"], m["episodic_return"], WINDOW)
+
+
+def cmd_run(task: str, stage: int, workers: int) -> list[str]:
+    """Run (or finish) the stage's tuning sweeps and copy every finished run to results/primary/<task>/tuning."""
+    from tuning import _sweep_dir, collect, collected
+
+    from proxrl.experiments.sweep import run_sweep
+
+    specs = list(SPEC1[task].items()) if stage == 1 else [("", stage2_spec(task))]
+    missing = []
+    for method, spec in specs:
+        if not spec.exists():
+            raise SystemExit(f"{spec} does not exist: run `experiments/primary.py select --task {task} --stage 1`")
+        if method and collected(spec, method, OUT / task / "tuning"):
+            print(f"{spec.name}: every run is in results/primary/{task}/tuning already", flush=True)
+            continue
+        sweep = run_sweep(spec, _sweep_dir(spec), workers)
+        missing += collect(sweep, OUT / task / "tuning", method or None)
+    print(f"{len(missing)} run(s) not finished" + (": " + ", ".join(missing) if missing else ""))
+    return missing
+
+
+def _pick(means: dict[str, float], default: str) -> str:
+    """The pre-stated rule: the highest mean; within 1 return unit of it the default wins."""
+    best = max(means, key=means.get)
+    return default if means[default] >= means[best] - 1.0 else best
+
+
+def cmd_select1(task: str) -> dict[str, tuple[float, float]]:
+    """Stage 1's selection: per method the lr x log-std cell with the highest mean final return over tuning seeds
+    0-9 (tie within 1: the default cell). Writes results/primary/<task>/SELECTION1.md and the stage-2 spec."""
+    out = OUT / task
+    out.mkdir(parents=True, exist_ok=True)
+    lines = [
+        f"# Stage 1 selection on {ENVS[task]} (issue 35, experiments/PRIMARY.md)",
+        "",
+        f"Command: `.venv/bin/python experiments/primary.py select --task {task} --stage 1`. Mean final return over "
+        "tuning seeds 0-9 (last 100k steps); the highest wins, a tie within 1 goes to lr 3e-4 / log-std 0.",
+        "",
+        "| method | lr | initial log-std | mean | " + " | ".join(f"s{s}" for s in TUNING_SEEDS) + " | |",
+        "|---|---|---|---|" + "---|" * len(TUNING_SEEDS) + "---|",
+    ]
+    chosen = {}
+    rows = []
+    for method in METHODS:
+        vals = {c: [stage1_value(task, method, *c, s) for s in TUNING_SEEDS] for c in GRID}
+        means = {f"{c}": float(np.mean(v)) for c, v in vals.items()}
+        pick = _pick(means, f"{(3e-4, 0.0)}")
+        chosen[method] = next(c for c in GRID if f"{c}" == pick)
+        for c in sorted(GRID, key=lambda c: -means[f"{c}"]):
+            sel = c == chosen[method]
+            rows.append([method, c[0], c[1], means[f"{c}"], *vals[c], sel])
+            lines.append(
+                f"| {method} | {c[0]:g} | {c[1]:g} | {means[f'{c}']:.0f} | "
+                + " | ".join(f"{x:.0f}" for x in vals[c])
+                + f" | {'**selected**' if sel else ''} |"
+            )
+    with open(out / "selection1.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "lr", "log_std_init", "mean", *[f"seed{s}" for s in TUNING_SEEDS], "selected"])
+        w.writerows([[f"{x:.6g}" if isinstance(x, float) else x for x in r] for r in rows])
+    (out / "SELECTION1.md").write_text("\n".join(lines) + "\n")
+    spec = [
+        f"# Written by `experiments/primary.py select --task {task} --stage 1` (issue 35, experiments/PRIMARY.md):",
+        "# stage 2, each method's exploration knob on top of its own stage-1 cell, 4 configurations x seeds 0-9.",
+        f"#   PYTHONPATH=. nice -n 19 .venv/bin/python experiments/primary.py run --task {task} --stage 2 --workers 2",
+        f'name = "primary-tune-{task}-stage2"',
+        f"seeds = {TUNING_SEEDS}",
+        "",
+        "[base]",
+        f'env = "{ENVS[task]}"',
+        "total_steps = 1000000",
+    ]
+    for method in METHODS:
+        lr, ls = chosen[method]
+        for ov in STAGE2[method]:
+            spec += ["", "[[configs]]", f'algo = "{"pc-ppo" if method == "pc-ppo" else "ppo"}"']
+            spec += [f'"ppo.learning_rate" = {lr!r}', f'"policy.log_std_init" = {ls!r}']
+            spec += [f'"{k}" = {v!r}' for k, v in ov.items()]
+    stage2_spec(task).write_text("\n".join(spec) + "\n")
+    print("\n".join(lines))
+    return chosen
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("step", choices=["run", "select", "measures"])
+    ap.add_argument("csv", nargs="*", type=Path, help="measures: metrics CSVs")
+    ap.add_argument("--task", choices=TASKS)
+    ap.add_argument("--stage", type=int, choices=[1, 2], default=1)
+    ap.add_argument("--workers", type=int, default=1)
+    args = ap.parse_args()
+    if args.step == "measures":
+        for p in args.csv:
+            print(p, measures(p))
+    elif args.step == "run":
+        cmd_run(args.task, args.stage, args.workers)
+    elif args.stage == 1:
+        cmd_select1(args.task)
+    else:
+        raise SystemExit("stage 2's selection and the final spec: not written yet (PRIMARY.md states the rule)")
+
+
+if __name__ == "__main__":
+    main()
