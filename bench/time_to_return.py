@@ -150,9 +150,9 @@ def one_proxrl(algo: str, seed: int, rec: Recorder) -> dict[str, str]:
         result = train(cfg, callback=callback)
         env_processes = result.config.env_processes
     except _Stop:
-        from proxrl.env_workers import resolve_env_processes
+        from proxrl.plan import resolve
 
-        env_processes = resolve_env_processes(cfg).env_processes
+        env_processes = resolve(cfg).processes
     return {
         "proxrl": proxrl.__version__,
         "jax": jax.__version__,

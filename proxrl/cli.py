@@ -20,9 +20,10 @@ from typing import Annotated, Any, Literal
 
 import tyro
 
-from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest, validate
+from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest
 from proxrl.errors import ProxrlError
 from proxrl.loop import StopNow
+from proxrl.plan import resolve
 from proxrl.plugins import EnvKwargs, Imports, import_modules
 
 __all__ = ["main", "EvalArgs", "ResumeArgs", "TrainArgs", "check_train_args", "default_run_dir", "one_line"]
@@ -453,7 +454,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
             evaluator = PeriodicEval(
                 cfg.run_dir or "", args.eval_every, args.eval_episodes, tensorboard=cfg.tensorboard
             )
-        validate(cfg)  # before the description below divides by the batch size
+        plan = resolve(cfg)  # validated once (train takes the plan), before the description divides by the batch
         where = f"run dir {cfg.run_dir}" if cfg.run_dir else "not saved (--no-save)"
         print(f"proxrl train: {cfg.algo} on {cfg.env}, {_describe_steps(cfg)}; {where}", flush=True)
         tracker = None
@@ -469,7 +470,7 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
                     tracker.log(iteration, metrics | {k: v for k, v in (row or {}).items() if k.startswith("eval/")})
 
         try:
-            result = train(cfg, callback)
+            result = train(plan, callback)
         except StopNow as e:
             return _stopped_now(cfg, e)
         finally:

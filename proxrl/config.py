@@ -16,9 +16,9 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from proxrl.env_backends import env_backend
 from proxrl.errors import ConfigError, closest
 from proxrl.plugins import NETWORKS, EnvKwargs, Imports, import_modules
-from proxrl.tasks import FAST_MUJOCO, JAX_PORTS
 
 __all__ = [
     "A2CConfig",
@@ -235,9 +235,10 @@ class TrainConfig:
     """Total environment steps, at least one batch (below 2**63; training's gradient steps must fit an int32)."""
     num_envs: int = 8
     """Number of vectorised environments, >= 1."""
-    env_backend: Literal["gymnasium", "gymnasium-sync", "envpool", "jax"] = "gymnasium"
-    """gymnasium: Gymnasium's envs (gymnasium.make(env)); for Hopper-v5, Walker2d-v5, HalfCheetah-v5 and
-    Ant-v5 stepped together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), else in
+    env_backend: str = "gymnasium"
+    """A registered env backend (proxrl.env_backends; a plugin module's with --import). gymnasium:
+    Gymnasium's envs (gymnasium.make(env)); Hopper-v5, Walker2d-v5, HalfCheetah-v5 and Ant-v5 stepped
+    together by proxrl.fast_mujoco (bit-identical to SyncVectorEnv, 1.2-1.5x faster), the others in
     Gymnasium's SyncVectorEnv; gymnasium-sync: always SyncVectorEnv (the reference); envpool: EnvPool's
     C++ vector env (pip install 'proxrl[envpool]'; its own MuJoCo build, see docs/envpool.md); jax: fully
     on the device (CPU or GPU), the env's JAX port (Hopper-v5 on MuJoCo MJX, pip install 'proxrl[mjx]'),
@@ -456,40 +457,11 @@ def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> N
         )
 
 
-def _check_on_device(cfg: TrainConfig) -> None:
-    """What env_backend 'jax' (proxrl.ondevice) supports: a JAX port, one seed, the env's defaults."""
-    if cfg.env not in JAX_PORTS:
-        raise ConfigError("env", cfg.env, f"has no JAX port for env_backend 'jax'; available: {', '.join(JAX_PORTS)}")
-    if cfg.num_seeds != 1:
-        raise ConfigError("num_seeds", cfg.num_seeds, "env_backend 'jax' trains one seed per run (num_seeds=1)")
-    if cfg.env_kwargs:
-        raise ConfigError("env_kwargs", cfg.env_kwargs, "is not supported with env_backend 'jax'")
-    if cfg.env_processes not in (1, "auto"):
-        raise ConfigError("env_processes", cfg.env_processes, "env_backend 'jax' steps the envs on the device: use 1")
-
-
 def _check_env_processes(cfg: TrainConfig) -> None:
-    if cfg.env_processes == "auto":
-        return  # resolved when the run starts (proxrl.env_workers.resolve_env_processes)
+    """'auto' or a positive integer (what the backend can do with it: its ``check``)."""
     v = cfg.env_processes
-    if not isinstance(v, int) or isinstance(v, bool) or v <= 0:
+    if v != "auto" and (not isinstance(v, int) or isinstance(v, bool) or v <= 0):
         raise ConfigError("env_processes", v, "must be 'auto' or a positive integer (1 steps the envs in this process)")
-    if cfg.env_processes == 1:
-        return
-    if cfg.env_kwargs:
-        raise ConfigError("env_processes", cfg.env_processes, "above 1 needs the env's default kwargs (no env_kwargs)")
-    if cfg.env_backend != "gymnasium" or cfg.env not in FAST_MUJOCO:
-        raise ConfigError(
-            "env_processes",
-            cfg.env_processes,
-            f"above 1 needs env_backend 'gymnasium' and one of {sorted(FAST_MUJOCO)} "
-            f"(got env_backend '{cfg.env_backend}', env '{cfg.env}')",
-        )
-    if os.name != "posix":
-        raise ConfigError("env_processes", cfg.env_processes, f"above 1 needs a POSIX system (this is {os.name})")
-    n = cfg.num_envs * cfg.num_seeds
-    if cfg.env_processes > n:
-        raise ConfigError("env_processes", cfg.env_processes, f"must be at most num_envs * num_seeds = {n}")
 
 
 def validate(cfg: TrainConfig) -> None:
@@ -509,13 +481,9 @@ def validate(cfg: TrainConfig) -> None:
     check_numbers(cfg, floats=False)  # types and int sizes first; a float's own range (below) says most
     if not isinstance(cfg.env_kwargs, dict) or not all(isinstance(k, str) for k in cfg.env_kwargs):
         raise ConfigError("env_kwargs", cfg.env_kwargs, "must be a dict of keyword arguments (str keys)")
-    if cfg.env_kwargs and cfg.env_backend == "envpool":
-        raise ConfigError("env_kwargs", cfg.env_kwargs, "is not supported with env_backend 'envpool'")
     _choice("algo", cfg.algo, ALGOS)
-    _choice("env_backend", cfg.env_backend, ("gymnasium", "gymnasium-sync", "envpool", "jax"))
+    backend = env_backend(cfg.env_backend)
     _positive("device_iterations", cfg.device_iterations, integer=True)
-    if cfg.env_backend == "jax":
-        _check_on_device(cfg)
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
         raise ConfigError("seed", cfg.seed, "must be an integer in [0, 2**31)")
     _positive("num_envs", cfg.num_envs, integer=True)
@@ -557,10 +525,7 @@ def validate(cfg: TrainConfig) -> None:
     check_numbers(cfg)  # then what no range covers: float32 sizes, NaN and inf
     check_int32_counts(cfg)
     check_memory(cfg)
-    if cfg.env_backend in ("gymnasium", "gymnasium-sync"):  # last: it may import the module of a module:Id
-        from proxrl.envs import check_env_id
-
-        check_env_id(cfg.env)
+    backend.check(cfg)  # last: it may import the module of a module:Id
 
 
 def check_int32_counts(cfg: TrainConfig) -> None:

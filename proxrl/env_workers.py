@@ -45,7 +45,7 @@ import numpy as np
 from proxrl.errors import ProxrlError
 from proxrl.fast_mujoco import MujocoVectorEnv, env_seeds
 
-__all__ = ["ProcessVectorEnv", "EnvWorkerError", "resolve_env_processes", "auto_env_processes", "AUTO_ENV"]
+__all__ = ["ProcessVectorEnv", "EnvWorkerError", "auto_processes", "AUTO_ENV"]
 
 # set by proxrl reproduce / sweep in the environment of each run they start (they already run one
 # training per core): TrainConfig.env_processes="auto" then resolves to this value
@@ -515,16 +515,15 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def auto_env_processes(cfg: Any) -> tuple[int, str]:
-    """What ``env_processes="auto"`` means for ``cfg`` here: (processes, why).
+def auto_processes(envs: int) -> tuple[int, str]:
+    """What ``env_processes="auto"`` means here for a run of ``envs`` envs that can be split (the
+    gymnasium backend's question, :meth:`proxrl.env_backends.gymnasium.GymnasiumBackend.processes`):
+    (processes, why).
 
-    2 when the run can split its envs (``env_backend`` gymnasium, a :data:`proxrl.fast_mujoco.TASKS`
-    task with its default kwargs, at least 2 envs, POSIX) and this process may use at least 2 cores;
-    1 otherwise, and inside ``proxrl reproduce`` / ``proxrl sweep`` (:data:`AUTO_ENV` set), which run
-    one training per core already. The machine's load is not read: the choice depends on the config and
-    the machine only, and any choice gives the same numbers."""
-    from proxrl.fast_mujoco import TASKS
-
+    2 when there are at least 2 envs, on POSIX, and this process may use at least 2 cores; 1 otherwise,
+    and inside ``proxrl reproduce`` / ``proxrl sweep`` (:data:`AUTO_ENV` set), which run one training per
+    core already. The machine's load is not read: the choice depends on the config and the machine only,
+    and any choice gives the same numbers."""
     forced = os.environ.get(AUTO_ENV, "").strip()
     if forced:
         if not forced.isdigit() or int(forced) < 1:
@@ -535,23 +534,10 @@ def auto_env_processes(cfg: Any) -> tuple[int, str]:
         why = f"{AUTO_ENV}={n}"
     else:
         n, why = 2, "a second core is available"
-    if cfg.env_backend != "gymnasium" or cfg.env not in TASKS or cfg.env_kwargs:
-        return 1, "the envs are not stepped by proxrl.fast_mujoco with default kwargs"
     if os.name != "posix":
         return 1, "not a POSIX system"
-    envs = cfg.num_envs * cfg.num_seeds
     if envs < 2:
         return 1, "a single env"
     if not forced and _cores() < 2:
         return 1, "this process may use 1 core"
     return min(n, envs), why
-
-
-def resolve_env_processes(cfg: Any) -> Any:
-    """``cfg`` with ``env_processes="auto"`` replaced by :func:`auto_env_processes`' choice (``cfg``
-    itself when it names a number)."""
-    if cfg.env_processes != "auto":
-        return cfg
-    import dataclasses
-
-    return dataclasses.replace(cfg, env_processes=auto_env_processes(cfg)[0])

@@ -1,8 +1,8 @@
 """Vectorised Gymnasium environments, checks, and running normalisation statistics.
 
-``make_vec_env(..., backend="envpool")`` gives EnvPool's envs behind the same API
-(:mod:`proxrl.envpool_backend`); with the default backend the MuJoCo tasks of
-:mod:`proxrl.fast_mujoco` are stepped by proxrl, bit-identically to Gymnasium's SyncVectorEnv.
+``make_vec_env(env_id, n, backend)`` gives the envs of an env backend (:mod:`proxrl.env_backends`:
+gymnasium, whose MuJoCo tasks of :mod:`proxrl.fast_mujoco` are stepped by proxrl bit-identically to
+Gymnasium's SyncVectorEnv; gymnasium-sync; envpool) behind one API, checked.
 
 Environments autoreset in SAME_STEP mode: when an episode ends, ``step`` returns the first
 observation of the next episode and the true final observation in ``info['final_obs']``, so a
@@ -15,6 +15,7 @@ the checkpoint.
 
 from __future__ import annotations
 
+import types
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -22,10 +23,11 @@ import gymnasium as gym
 import numpy as np
 
 from proxrl.errors import ConfigError, ProxrlError, closest
-from proxrl.fast_mujoco import MujocoVectorEnv, fast_step_supported
 
 __all__ = [
     "make_vec_env",
+    "build_vec_env",
+    "check_env_id",
     "check_spaces",
     "env_failure",
     "probe_env",
@@ -97,7 +99,8 @@ def make_vec_env(
     processes: int = 1,
     env_kwargs: dict[str, Any] | None = None,
 ) -> gym.vector.VectorEnv:
-    """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset, after checks: Gymnasium's envs in a
+    """``num_envs`` copies of ``env_id`` with SAME_STEP autoreset from the env backend ``backend``
+    (:mod:`proxrl.env_backends`), after its checks: Gymnasium's envs in a
     :class:`proxrl.fast_mujoco.MujocoVectorEnv` (``backend="gymnasium"`` and a task it supports:
     bit-identical outputs, faster) or a Gymnasium SyncVectorEnv (any other id, or
     ``backend="gymnasium-sync"``); with ``backend="envpool"`` an
@@ -105,15 +108,26 @@ def make_vec_env(
     over that many processes (:class:`proxrl.env_workers.ProcessVectorEnv`, same outputs; ignored when
     Gymnasium's SyncVectorEnv is used). ``env_kwargs`` go to the env's constructor (then Gymnasium's
     SyncVectorEnv is used: the fast vector step knows only the default envs)."""
+    from proxrl.env_backends import env_backend
+
+    b = env_backend(backend)
+    if b.on_device:
+        raise ConfigError("env_backend", backend, "steps its envs on the device (proxrl.ondevice), not as a vector env")
     env_kwargs = dict(env_kwargs or {})
-    if backend not in ("gymnasium", "gymnasium-sync", "envpool"):
-        raise ConfigError("env_backend", backend, "must be 'gymnasium', 'gymnasium-sync' or 'envpool'")
-    if backend == "envpool" and env_kwargs:
-        raise ConfigError("env_kwargs", env_kwargs, "is not supported with env_backend 'envpool'")
-    if backend != "envpool":
-        check_env_id(env_id)
+    b.check(types.SimpleNamespace(env=env_id, env_kwargs=env_kwargs, num_envs=num_envs, num_seeds=1, env_processes=1))
+    return build_vec_env(b, env_id, num_envs, processes, env_kwargs)
+
+
+def build_vec_env(
+    backend: Any, env_id: str, num_envs: int, processes: int = 1, env_kwargs: dict[str, Any] | None = None
+) -> gym.vector.VectorEnv:
+    """The envs of the resolved ``backend`` (an :class:`proxrl.env_backends.EnvBackend`; its config checks
+    have run), probed: one reset and one step against the declared spaces (:func:`probe_env`), and
+    each sub-env of a SyncVectorEnv guarded (:class:`CheckedEnv`). An error of the env's constructor is
+    an :class:`EnvError` (a ``TypeError`` with ``env_kwargs``: a :class:`ConfigError` on them)."""
+    env_kwargs = dict(env_kwargs or {})
     try:
-        envs = _create_vec_env(env_id, num_envs, backend, processes, env_kwargs)
+        envs = backend.make(env_id, num_envs, processes, env_kwargs)
     except ProxrlError:
         raise
     except TypeError as e:
@@ -131,29 +145,6 @@ def make_vec_env(
     if isinstance(envs, gym.vector.SyncVectorEnv):
         guard_envs(env_id, envs)
     return envs
-
-
-def _create_vec_env(
-    env_id: str, num_envs: int, backend: str, processes: int, env_kwargs: dict[str, Any]
-) -> gym.vector.VectorEnv:
-    """The vector env of :func:`make_vec_env`, unchecked."""
-    if backend == "envpool":
-        from proxrl.envpool_backend import EnvPoolVectorEnv
-
-        return EnvPoolVectorEnv(env_id, num_envs)
-    if backend == "gymnasium" and not env_kwargs and fast_step_supported(env_id):
-        if processes > 1:
-            from proxrl.env_workers import ProcessVectorEnv
-
-            return ProcessVectorEnv(env_id, num_envs, processes)
-        return MujocoVectorEnv(env_id, num_envs)
-    return gym.make_vec(
-        env_id,
-        num_envs=num_envs,
-        vectorization_mode="sync",
-        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
-        **env_kwargs,
-    )
 
 
 def env_failure(env_id: str, error: BaseException, what: str) -> str:

@@ -37,12 +37,13 @@ import numpy as np
 
 from proxrl._jax_setup import configure_jax
 from proxrl.checkpoint import CheckpointError
-from proxrl.config import ConfigError, TrainConfig, validate
+from proxrl.config import ConfigError, TrainConfig
 from proxrl.envs import EnvError, Normalizer, merge_moments, normalizer_settings, scale_obs, scale_reward
 from proxrl.learner import build_learner
 from proxrl.loop import Iteration, StopOnSignal, run_loop
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner, Rollout, make_update
+from proxrl.plan import Plan, resolve
 from proxrl.result import DeviceTiming, Result
 from proxrl.rows import ModelError
 from proxrl.rundir import check_run_dir, resume_config
@@ -271,7 +272,7 @@ class Trainer:
     iterations_per_call: int
 
 
-def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1) -> Trainer:
+def make_trainer(cfg: TrainConfig | Plan, env: Any = None, iterations_per_call: int = 1) -> Trainer:
     """Build (not yet compile) the jitted ``init(learner)`` and ``run(carry, iterations)`` of an
     on-device run of ``cfg``.
 
@@ -279,17 +280,16 @@ def make_trainer(cfg: TrainConfig, env: Any = None, iterations_per_call: int = 1
     by the int32 vector ``iterations`` (0-based) as one ``lax.scan`` and donates its carry. When
     ``iterations_per_call`` does not divide ``cfg.num_iterations``, iterations numbered
     ``>= cfg.num_iterations`` are skipped (NaN metrics), so the last, partial call needs no second
-    compile.
+    compile. A config is resolved first (:func:`proxrl.plan.resolve`), a plan taken as it is.
     """
-    validate(cfg)
+    plan = resolve(cfg)
+    cfg = plan.config
     if cfg.num_seeds != 1:
         raise ConfigError("num_seeds", cfg.num_seeds, "the on-device trainer trains one seed (num_seeds=1)")
     if not isinstance(iterations_per_call, int) or isinstance(iterations_per_call, bool) or iterations_per_call < 1:
         raise ConfigError("iterations_per_call", iterations_per_call, "must be a positive integer")
     if env is None:
-        from proxrl.jax_envs import make
-
-        env = make(cfg.env)
+        env = plan.backend.make(cfg.env, cfg.num_envs) if plan.on_device else _jax_port(cfg.env)
     T, N = cfg.onpolicy.num_steps, cfg.num_envs
     model, ctx, learner = build_learner(cfg, env.obs_dim, env.act_dim)
     update = make_update(ctx, cfg.onpolicy.gamma, cfg.onpolicy.gae_lambda)
@@ -424,7 +424,7 @@ class DeviceRollouts:
 
 
 def train_on_device(
-    cfg: TrainConfig,
+    cfg: TrainConfig | Plan,
     env: Any = None,
     iterations_per_call: int | None = None,
     callback: Callable[[int, dict[str, float]], None] | None = None,
@@ -443,16 +443,25 @@ def train_on_device(
     iterations, checked at the end of each call), SIGINT/SIGTERM handling and exact resume
     (``resume=True`` continues the run in ``cfg.run_dir``). Raises :class:`~proxrl.envs.EnvError` /
     :class:`~proxrl.rows.ModelError` after a call whose rollout saw a non-finite observation/reward /
-    action, and ModelError for a non-finite loss with ``cfg.nonfinite='stop'``.
+    action, and ModelError for a non-finite loss with ``cfg.nonfinite='stop'``. A config is resolved
+    first (:func:`proxrl.plan.resolve`), a plan taken as it is.
     """
-    validate(cfg)
+    plan = resolve(cfg)
+    cfg = plan.config
     check_run_dir(cfg, resume)
     configure_jax()
     with StopOnSignal() as stop:
-        tr = make_trainer(cfg, env, cfg.device_iterations if iterations_per_call is None else iterations_per_call)
+        tr = make_trainer(plan, env, cfg.device_iterations if iterations_per_call is None else iterations_per_call)
         source = DeviceRollouts(tr)
         spaces = _spaces(cfg.env, tr.env)
         return run_loop(cfg, [cfg], tr.model, [tr.learner], source, spaces, callback, resume, stop, checkpoint)
+
+
+def _jax_port(env_id: str) -> Any:
+    """The JAX port of ``env_id`` for a run whose envs are not the jax backend's (a host config with an ``env``)."""
+    from proxrl.jax_envs import make
+
+    return make(env_id)
 
 
 def _spaces(env_id: str, env: Any) -> dict[str, str]:

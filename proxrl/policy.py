@@ -9,6 +9,7 @@ never updates it). Unlike SB3, ``deterministic`` defaults to True (the mean acti
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -91,21 +92,55 @@ class Policy:
         return f"Policy({self.config.algo} on {self.config.env}, {self.model.kind}, run {self.config.run_dir!r})"
 
 
+def newest_checkpoint(run_dir: Path | str) -> tuple[Path, dict[str, Any]]:
+    """The newest intact checkpoint of the run in ``run_dir``: (its path, its contents); a warning names
+    the newer ones that were skipped, a :class:`proxrl.checkpoint.CheckpointError` says why none is usable."""
+    from proxrl.checkpoint import CheckpointError, scan_checkpoints
+
+    run_dir = Path(run_dir)
+    intact, skipped = scan_checkpoints(run_dir / "checkpoints")
+    if not intact:
+        why = "; ".join(f"{s.path.name}: {s.reason}" for s in skipped) or "none was written"
+        raise CheckpointError(f"no intact checkpoint in {run_dir / 'checkpoints'} ({why})", "none")
+    path, ck = intact[0]
+    if skipped:
+        warnings.warn(
+            f"using {path}, the newest intact checkpoint; skipped " + "; ".join(s.reason for s in skipped),
+            stacklevel=3,
+        )
+    return path, ck
+
+
 def load(run_dir: Path | str, seed: int = 0) -> Policy:
     """The policy of the latest checkpoint of the run in ``run_dir`` (a single-seed run directory, e.g.
     ``runs/g/seed0`` of a ``--num-seeds`` group), with its saved observation normaliser.
 
-    ``seed`` seeds the sampling of ``predict(..., deterministic=False)``. The modules the run listed in
-    ``imports`` are imported first. Raises :class:`proxrl.checkpoint.CheckpointError` when ``run_dir``
-    holds no checkpoint."""
+    Only what predicting needs is built: the network (from the run's policy settings and its env's
+    spaces, one ``gymnasium.make``), the parameters and the normaliser read from the checkpoint; no
+    vector env, optimizer or constraint. ``seed`` seeds the sampling of ``predict(...,
+    deterministic=False)``. The modules the run listed in ``imports`` are imported first (they may
+    register its env or network). Raises :class:`proxrl.checkpoint.CheckpointError` when ``run_dir``
+    holds no checkpoint, or one written for other spaces."""
     from proxrl._jax_setup import configure_jax
-    from proxrl.train import load_run
+    from proxrl.checkpoint import restore_learner
+    from proxrl.config import from_dict
+    from proxrl.envs import normalizer_settings
+    from proxrl.nets import make_model
+    from proxrl.plugins import import_modules
+    from proxrl.rundir import check_spaces_match
 
     configure_jax()
-    cfg, model, learner, normalizer, _ = load_run(run_dir)
+    path, ck = newest_checkpoint(run_dir)
+    cfg = from_dict(ck["meta"]["config"])
+    import_modules(cfg.imports)
     env = gym.make(cfg.env, **cfg.env_kwargs)
     try:
         obs_space, act_space = env.observation_space, env.action_space
     finally:
         env.close()
-    return Policy(cfg, model, learner.params, normalizer, obs_space, act_space, seed)
+    check_spaces_match(path, ck["meta"], {"obs_space": str(obs_space), "act_space": str(act_space)})
+    model = make_model(cfg.policy, obs_space, act_space)
+    params = restore_learner(model.init(jax.random.PRNGKey(0)), ck["learner"]["params"], path)
+    normalizer = Normalizer(model.obs_dim, **normalizer_settings(cfg))
+    normalizer.load_state_dict(ck["normalizer"])
+    return Policy(cfg, model, params, normalizer, obs_space, act_space, seed)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 import sys
 import types
-import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -20,14 +19,16 @@ import jax
 import numpy as np
 
 from proxrl._jax_setup import configure_jax
-from proxrl.checkpoint import CheckpointError, restore_learner, scan_checkpoints
-from proxrl.config import TrainConfig, from_dict, likely_causes, validate
-from proxrl.env_workers import resolve_env_processes
-from proxrl.envs import Normalizer, make_vec_env, normalizer_settings
+from proxrl.checkpoint import restore_learner
+from proxrl.config import TrainConfig, from_dict, likely_causes
+from proxrl.env_backends import env_backend
+from proxrl.envs import Normalizer, build_vec_env, normalizer_settings
 from proxrl.learner import build_learner
 from proxrl.loop import Iteration, StopOnSignal, run_loop
 from proxrl.nets import ActorCritic, make_model
 from proxrl.onpolicy import Learner, act_seeds, make_update
+from proxrl.plan import Plan, resolve
+from proxrl.policy import newest_checkpoint
 from proxrl.result import Result
 from proxrl.rollout import Collector
 from proxrl.rows import ModelError
@@ -46,7 +47,7 @@ __all__ = [
 
 
 def train(
-    cfg: TrainConfig,
+    cfg: TrainConfig | Plan,
     callback: Callable[[int, dict[str, float]], None] | None = None,
     resume: bool = False,
     checkpoint: Path | str | None = None,
@@ -71,34 +72,37 @@ def train(
     holds one :class:`Result` per seed and ``Result.learner`` the stacked learner states.
 
     A :class:`ModelError` names the settings that are its likely cause (:func:`proxrl.config.likely_causes`).
+
+    ``cfg`` is resolved once into a :class:`proxrl.plan.Plan` (validated, the env backend and the env
+    processes chosen); a plan (:func:`proxrl.plan.resolve`, as the command line makes) is taken as it is.
     """
-    validate(cfg)
+    plan = resolve(cfg)
     try:
-        return _train_checked(cfg, callback, resume, checkpoint)
+        return _train_planned(plan, callback, resume, checkpoint)
     except ModelError as e:
-        causes = likely_causes(cfg)
+        causes = likely_causes(plan.config)
         if not causes:
             raise
         raise ModelError(f"{e}{causes}") from e
 
 
-def _train_checked(
-    cfg: TrainConfig,
+def _train_planned(
+    plan: Plan,
     callback: Callable[[int, dict[str, float]], None] | None,
     resume: bool,
     checkpoint: Path | str | None,
 ) -> Result:
-    """:func:`train` of a validated config."""
-    cfg = resolve_env_processes(cfg)  # "auto" -> the number used (recorded in config.json)
-    if cfg.env_backend == "jax":  # the on-device rollout source, in the same loop
+    """:func:`train` of a resolved plan."""
+    if plan.on_device:  # the on-device rollout source, in the same loop
         from proxrl.ondevice import train_on_device
 
-        return train_on_device(cfg, callback=callback, resume=resume, checkpoint=checkpoint)
+        return train_on_device(plan, callback=callback, resume=resume, checkpoint=checkpoint)
+    cfg = plan.config
     check_run_dir(cfg, resume)
     configure_jax()
     with StopOnSignal() as stop:  # from before the envs start, so that no signal goes unanswered
-        envs = make_vec_env(
-            cfg.env, cfg.num_envs * cfg.num_seeds, cfg.env_backend, cfg.env_processes, env_kwargs=cfg.env_kwargs
+        envs = build_vec_env(
+            plan.backend, cfg.env, cfg.num_envs * cfg.num_seeds, plan.processes, env_kwargs=cfg.env_kwargs
         )
         try:
             return _train(cfg, envs, callback, resume, stop, checkpoint)
@@ -194,22 +198,13 @@ def _train(
 
 
 def load_run(run_dir: Path | str) -> tuple[TrainConfig, ActorCritic, Learner, Normalizer, dict[str, Any]]:
-    """Load the newest intact checkpoint of a run: (config, model, learner, normalizer, meta)."""
-    run_dir = Path(run_dir)
-    intact, skipped = scan_checkpoints(run_dir / "checkpoints")
-    if not intact:
-        why = "; ".join(f"{s.path.name}: {s.reason}" for s in skipped) or "none was written"
-        raise CheckpointError(f"no intact checkpoint in {run_dir / 'checkpoints'} ({why})", "none")
-    path, ck = intact[0]
-    if skipped:
-        warnings.warn(
-            f"using {path}, the newest intact checkpoint; skipped " + "; ".join(s.reason for s in skipped),
-            stacklevel=2,
-        )
-    cfg = from_dict(ck["meta"]["config"])
-    validate(cfg)
-    backend = "gymnasium-sync" if cfg.env_backend == "jax" else cfg.env_backend  # a JAX port has Gymnasium's spaces
-    envs = make_vec_env(cfg.env, 1, backend, env_kwargs=cfg.env_kwargs)
+    """Load the newest intact checkpoint of a run, its whole learner state included: (config, model,
+    learner, normalizer, meta). The config is resolved (:func:`proxrl.plan.resolve`) and the env made
+    once to check its spaces; to predict, :func:`proxrl.load` builds only the policy."""
+    path, ck = newest_checkpoint(run_dir)
+    plan = resolve(from_dict(ck["meta"]["config"]))
+    cfg = plan.config
+    envs = build_vec_env(env_backend(plan.backend.host), cfg.env, 1, env_kwargs=cfg.env_kwargs)
     model = make_model(cfg.policy, envs.single_observation_space, envs.single_action_space)
     obs_dim, act_dim = model.obs_dim, model.act_dim
     now = {"obs_space": str(envs.single_observation_space), "act_space": str(envs.single_action_space)}

@@ -90,7 +90,7 @@ def run(monkeypatch, capsys):
     def reached(*args, **kwargs):
         raise Reached
 
-    monkeypatch.setattr(proxrl.train, "make_vec_env", reached)
+    monkeypatch.setattr(proxrl.train, "build_vec_env", reached)
 
     def call(*flags: str, base: list[str] = BASE) -> tuple[str, int, str]:
         try:

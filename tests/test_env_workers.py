@@ -166,31 +166,36 @@ def test_auto_env_processes_resolves_for_a_lone_run_and_to_1_in_a_run_set(monkey
 
     from proxrl import TrainConfig
     from proxrl import env_workers as ew
+    from proxrl.env_backends import env_backend
     from proxrl.experiments.runset import _same_run
+    from proxrl.plan import resolve
+
+    def auto(cfg):
+        return env_backend(cfg.env_backend).processes(cfg)
 
     monkeypatch.delenv(ew.AUTO_ENV, raising=False)
     monkeypatch.setattr(ew, "_cores", lambda: 2)
-    cfg = TrainConfig()
+    cfg = TrainConfig(total_steps=2048)
     assert cfg.env_processes == "auto"
-    assert ew.auto_env_processes(cfg)[0] == 2
-    assert ew.resolve_env_processes(cfg).env_processes == 2
-    assert ew.resolve_env_processes(TrainConfig(env_processes=3)).env_processes == 3  # a number is kept
+    assert auto(cfg)[0] == 2
+    assert resolve(cfg).config.env_processes == 2 == resolve(cfg).processes
+    assert resolve(TrainConfig(total_steps=2048, env_processes=3)).config.env_processes == 3  # a number is kept
     for other in (
         TrainConfig(env="Pendulum-v1"),
         TrainConfig(env_backend="gymnasium-sync"),
         TrainConfig(env_kwargs={"healthy_reward": 2.0}),
         TrainConfig(num_envs=1),
     ):
-        assert ew.auto_env_processes(other)[0] == 1, other
-    assert ew.auto_env_processes(TrainConfig(num_envs=1, num_seeds=2))[0] == 2  # 2 envs in all
+        assert auto(other)[0] == 1, other
+    assert auto(TrainConfig(num_envs=1, num_seeds=2))[0] == 2  # 2 envs in all
     monkeypatch.setattr(ew, "_cores", lambda: 1)
-    assert ew.auto_env_processes(cfg) == (1, "this process may use 1 core")
+    assert auto(cfg) == (1, "this process may use 1 core")
     monkeypatch.setattr(ew, "_cores", lambda: 2)
     monkeypatch.setenv(ew.AUTO_ENV, "1")  # what proxrl reproduce / sweep set for their runs
-    assert ew.auto_env_processes(cfg)[0] == 1
+    assert auto(cfg)[0] == 1
     monkeypatch.setenv(ew.AUTO_ENV, "x")
     with pytest.raises(ValueError, match="PROXRL_AUTO_ENV_PROCESSES='x'"):
-        ew.auto_env_processes(cfg)
+        auto(cfg)
     # a finished run recorded with the number it used is the same run as its "auto" config
     saved = json.loads(json.dumps(__import__("proxrl.config").config.to_dict(TrainConfig(env_processes=2))))
     assert _same_run(saved, TrainConfig())

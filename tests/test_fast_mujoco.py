@@ -176,12 +176,3 @@ def test_training_is_bit_identical_with_either_step():
         for k in a:
             if k not in ("charts/sps", "charts/time"):
                 assert a[k] == b[k] or (np.isnan(a[k]) and np.isnan(b[k])), k
-
-
-def test_the_config_list_of_fast_tasks_is_fast_mujocos():
-    """config checks env_processes against proxrl.tasks (a leaf module), which must list fast_mujoco's tasks."""
-    from proxrl.fast_mujoco import TASKS
-    from proxrl.jax_envs import REGISTRY
-    from proxrl.tasks import FAST_MUJOCO, JAX_PORTS
-
-    assert set(FAST_MUJOCO) == set(TASKS) and REGISTRY == JAX_PORTS

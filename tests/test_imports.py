@@ -117,7 +117,7 @@ def test_the_walk_sees_the_known_edges():
     assert "proxrl.errors" in graph["proxrl.config"]
     assert "proxrl.updates.common" in graph["proxrl.updates"]
     assert graph["proxrl.errors"] == set()  # the leaf every module may import
-    assert "proxrl.train" in import_graph(lazy=True)["proxrl.policy"]  # a function's import
+    assert "proxrl.checkpoint" in import_graph(lazy=True)["proxrl.policy"]  # a function's import
 
 
 def test_the_walk_finds_a_cycle():

@@ -13,11 +13,11 @@ from typing import Any
 
 from proxrl.errors import ConfigError, closest
 from proxrl.jax_envs.base import EnvState
-from proxrl.tasks import JAX_PORTS
 
 __all__ = ["EnvState", "make", "REGISTRY"]
 
-REGISTRY = JAX_PORTS
+REGISTRY = ("Hopper-v5",)
+"""The Gymnasium ids with a JAX port (``env_backend="jax"``)."""
 
 
 def make(env_id: str, **kwargs: Any) -> Any:
