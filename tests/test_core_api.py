@@ -322,7 +322,7 @@ def test_a_missing_policy_output_field_raises_naming_it(stat, out, field):
 
 @pytest.mark.parametrize(
     "stat",
-    sorted(n for n, s in px.statistics.REGISTRY.items() if s.fn.__module__ == px.statistics.__name__),
+    sorted(n for n, s in px.statistics.REGISTRY.items() if s.fn.__module__ == "proxrl.formulas.statistics"),
 )
 def test_a_statistic_given_something_else_than_a_policy_output_raises_type_error(stat):
     old_style = (jnp.zeros((B, ACT)), jnp.zeros((B, ACT)))  # the (mean, log_std) tuple of ActorCritic.dist

@@ -21,8 +21,8 @@ MODELS = {
     "state_std": ActorCritic(OBS_DIM, ACT_DIM, hidden=(8,), state_dependent_std=True),
 }
 # the built-in entries: other test modules register their own (the placebo's) in the same registries
-STATISTICS = sorted(n for n, s in statistics.REGISTRY.items() if s.fn.__module__ == statistics.__name__)
-DISTANCES = sorted(n for n, d in distances.REGISTRY.items() if d.fn.__module__ == distances.__name__)
+STATISTICS = sorted(n for n, s in statistics.REGISTRY.items() if s.fn.__module__ == "proxrl.formulas.statistics")
+DISTANCES = sorted(n for n, d in distances.REGISTRY.items() if d.fn.__module__ == "proxrl.formulas.distances")
 ELEMENTWISE = ["squared", "absolute", "huber", "inverse_huber"]
 
 

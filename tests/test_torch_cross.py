@@ -139,7 +139,7 @@ def _cases() -> list[tuple[str, str, str, str]]:
     statistic's first distance (the EMA of the statistic only for statistics that are not per state)."""
     cases = []
     # the built-in statistics (other test modules register their own, e.g. the placebo's, in the JAX registry)
-    builtin = {n: s for n, s in px.statistics.REGISTRY.items() if s.fn.__module__ == px.statistics.__name__}
+    builtin = {n: s for n, s in px.statistics.REGISTRY.items() if s.fn.__module__ == "proxrl.formulas.statistics"}
     assert len(builtin) >= 8
     for name, s in builtin.items():
         assert name in pxt.statistics.REGISTRY, f"proxrl.torch lacks the statistic {name}"
@@ -170,13 +170,14 @@ def _built_in(registry, module):
 
 
 def test_registries_match():
-    assert _built_in(pxt.statistics.REGISTRY, "proxrl.torch.statistics") == _built_in(
-        px.statistics.REGISTRY, "proxrl.proximity.statistics"
+    # one registry serves both frameworks: the same entries, the same functions
+    assert _built_in(pxt.statistics.REGISTRY, "proxrl.formulas.statistics") == _built_in(
+        px.statistics.REGISTRY, "proxrl.formulas.statistics"
     )
-    assert _built_in(pxt.distances.REGISTRY, "proxrl.torch.distances") == _built_in(
-        px.distances.REGISTRY, "proxrl.proximity.distances"
-    )
-    for n in _built_in(px.statistics.REGISTRY, "proxrl.proximity.statistics"):
+    assert len(_built_in(px.distances.REGISTRY, "proxrl.formulas.distances")) >= 5
+    assert dict(pxt.distances.REGISTRY) == dict(px.distances.REGISTRY)
+    for n in _built_in(px.statistics.REGISTRY, "proxrl.formulas.statistics"):
+        assert getattr(pxt.statistics, n) is getattr(px.statistics, n)
         s = px.statistics.REGISTRY[n]
         t = pxt.statistics.REGISTRY[n]
         assert (t.kind, t.per_state, t.needs_gaussian) == (s.kind, s.per_state, s.needs_gaussian)

@@ -4,6 +4,7 @@ one whole step with SGD (the proximal map's fixed-point phase); the L-BFGS fallb
 from __future__ import annotations
 
 import functools
+import importlib
 
 import numpy as np
 import pytest
@@ -69,7 +70,7 @@ def test_lbfgs_fallback_finds_the_minimiser():
     params = list(net.parameters())
 
     def V(theta):
-        pxt.exact._set(params, theta)
+        importlib.import_module("proxrl.torch.exact")._set(params, theta)
         with torch.no_grad():
             return 0.5 * sum(torch.sum((t - zz) ** 2 / p) for t, zz, p in zip(theta, z, P, strict=True)) + tpen()
 

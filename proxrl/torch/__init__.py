@@ -15,7 +15,7 @@ The contract with a network is ``policy_fn(module, *inputs) -> PolicyOutput``::
 See docs/pytorch.md; :mod:`proxrl.sb3` has a Stable-Baselines3 PC-PPO built on it.
 """
 
-from proxrl.torch import anchors, distances, exact, magnitudes, statistics
+from proxrl.torch import anchors, distances, magnitudes, statistics
 from proxrl.torch.constraint import (
     Constraint,
     ConstraintAux,
@@ -26,6 +26,7 @@ from proxrl.torch.constraint import (
     functional_policy,
     tree_mean,
 )
+from proxrl.torch.exact import Exact, ExactInfo, effective_step_size, exact, exact_step, proximal_map
 from proxrl.torch.outputs import PolicyOutput
 
 __all__ = [
@@ -33,14 +34,19 @@ __all__ = [
     "ConstraintAux",
     "ConstraintSet",
     "ConstraintState",
+    "Exact",
+    "ExactInfo",
     "PolicyOutput",
     "anchors",
     "combine",
     "constraint",
     "distances",
+    "effective_step_size",
     "exact",
+    "exact_step",
     "functional_policy",
     "magnitudes",
+    "proximal_map",
     "statistics",
     "tree_mean",
 ]

@@ -2,32 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
-import torch
-
+from proxrl.formulas.xp import _torch_tree_leaves, _torch_tree_map
 from proxrl.torch.outputs import PolicyOutput
 
+tree_map = _torch_tree_map
+"""``fn`` applied leafwise to ``tree`` (and the matching leaves of ``rest``); ``None`` leaves stay ``None``."""
 
-def tree_map(fn: Callable[..., Any], tree: Any, *rest: Any) -> Any:
-    """``fn`` applied leafwise to ``tree`` (and the matching leaves of ``rest``); ``None`` leaves stay ``None``."""
-    if tree is None:
-        return None
-    if isinstance(tree, PolicyOutput):
-        return PolicyOutput(*(tree_map(fn, *xs) for xs in zip(tree, *rest, strict=True)))
-    if isinstance(tree, dict):
-        return {k: tree_map(fn, tree[k], *(r[k] for r in rest)) for k in tree}
-    if isinstance(tree, (tuple, list)):
-        return type(tree)(tree_map(fn, *xs) for xs in zip(tree, *rest, strict=True))
-    return fn(tree, *rest)
-
-
-def tree_leaves(tree: Any) -> list[torch.Tensor]:
-    """The tensors of ``tree`` in order (``None`` skipped)."""
-    out: list[torch.Tensor] = []
-    tree_map(lambda x: out.append(x), tree)
-    return out
+tree_leaves = _torch_tree_leaves
+"""The tensors of ``tree`` in order (``None`` skipped)."""
 
 
 def to_plain(tree: Any) -> Any:

@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import torch
 
-__all__ = ["ExactInfo", "effective_step_size", "proximal_map", "exact_step"]
+__all__ = ["Exact", "ExactInfo", "effective_step_size", "exact", "exact_step", "proximal_map"]
 
 
 class ExactInfo(NamedTuple):
@@ -189,3 +189,50 @@ def exact_step(
         penalty, params, z, P, theta0, step_size=step_size, tol=tol, max_steps=max_steps, fallback_steps=fallback_steps
     )
     return info
+
+
+class Exact:
+    """Algorithm 1 wrapping a ``torch.optim`` optimizer, as :func:`proxrl.proximity.exact` wraps an Optax one:
+    ``step(penalty)`` after ``loss.backward()`` on the plain loss is one :func:`exact_step`."""
+
+    def __init__(self, optimizer: torch.optim.Optimizer, params: Sequence[torch.Tensor] | None = None, **settings):
+        self.optimizer = optimizer
+        self.params = list(params) if params is not None else [p for g in optimizer.param_groups for p in g["params"]]
+        self.settings = settings
+        self.info: ExactInfo | None = None
+
+    def zero_grad(self) -> None:
+        """The optimizer's ``zero_grad``."""
+        self.optimizer.zero_grad()
+
+    def step(self, penalty: Callable[[], torch.Tensor]) -> ExactInfo:
+        """The optimizer's step on the gradients in ``.grad``, then the proximal map of ``penalty()``."""
+        self.info = exact_step(self.optimizer, self.params, penalty, **self.settings)
+        return self.info
+
+
+def exact(
+    optimizer: torch.optim.Optimizer,
+    params: Sequence[torch.Tensor] | None = None,
+    *,
+    noise: float = 0.0,
+    step_size: float = 1.0,
+    tol: float = 1e-7,
+    max_steps: int = 20,
+    fallback_steps: int = 100,
+    generator: torch.Generator | None = None,
+) -> Exact:
+    """Algorithm 1 around ``optimizer`` (its parameters, or ``params``): ``pxt.exact(opt).step(penalty)``,
+    the PyTorch form of ``px.exact(tx)`` (the same settings and defaults)."""
+    if not 0.0 < step_size <= 1.0:
+        raise ValueError(f"exact: step_size={step_size!r} must be in (0, 1]")
+    if noise < 0 or max_steps < 1 or fallback_steps < 0 or tol <= 0:
+        raise ValueError("exact: noise >= 0, max_steps >= 1, fallback_steps >= 0 and tol > 0 are required")
+    settings = dict(noise=noise, step_size=step_size, tol=tol, max_steps=max_steps, fallback_steps=fallback_steps)
+    return Exact(optimizer, params, generator=generator, **settings)
+
+
+# ``pxt.exact`` is this function, as ``px.exact`` is JAX's; the module's functions stay reachable through it
+# (``pxt.exact.exact_step``, as before the two APIs were made alike).
+for _name in ("ExactInfo", "effective_step_size", "proximal_map", "exact_step"):
+    setattr(exact, _name, globals()[_name])
