@@ -1,7 +1,8 @@
 """Signal trials on run sets (issue 34): `proxrl sweep` and `proxrl reproduce` stopped by SIGINT/SIGTERM at random
 moments, then rerun, against the promises of docs/reliability.md ("Run sets").
 
-Each trial starts the command in a session of its own (as a terminal does), sends at a random moment either a
+Each trial starts the command in a session of its own (as a terminal does), sends at a random moment (uniform
+from the run set's first line, "0/3 runs already done; ...", to 90% of an uninterrupted run set's time) either a
 terminal's Ctrl-C (SIGINT to the process group) or `kill PID` (SIGTERM to the command alone), in some trials a
 second signal 0-1.5 s later, and checks:
 
@@ -117,6 +118,12 @@ class UnitWatcher(threading.Thread):
             time.sleep(0.02)
 
 
+def _as_in_a_terminal() -> None:
+    """A terminal's foreground job has SIGINT at its default (a job started with & from a script ignores it,
+    and Python keeps it ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "proxrl.cli", *argv],
@@ -126,26 +133,37 @@ def _start(argv: list[str], cwd: Path) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=_as_in_a_terminal,
     )
+
+
+def _first_line(p: subprocess.Popen) -> tuple[str, float]:
+    """The command's first line of stdout (the run set has started: "0/3 runs already done; ...") and when."""
+    assert p.stdout is not None
+    line = p.stdout.readline()
+    return line, time.monotonic()
 
 
 def reference(kind: str, work: Path) -> dict[str, Any]:
     t = time.monotonic()
     p = _start(command(kind, work), work)
+    _, t_first = _first_line(p)
     out, err = p.communicate(timeout=900)
     if p.returncode != 0:
         raise SystemExit(f"the uninterrupted {kind} failed ({p.returncode}): {err[-2000:]}")
-    return {"seconds": time.monotonic() - t, "rows": {d.name: rows(d) for d in run_dirs(kind, work)}}
+    rows_ = {d.name: rows(d) for d in run_dirs(kind, work)}
+    return {"seconds": time.monotonic() - t, "startup": t_first - t, "rows": rows_}
 
 
 def trial(kind: str, work: Path, ref: dict[str, Any], rng: random.Random, index: int) -> dict[str, Any]:
     sig = signal.SIGINT if index % 2 == 0 else signal.SIGTERM
     twice = index % 3 == 2
-    delay = rng.uniform(1.0, 0.9 * ref["seconds"])
+    delay = rng.uniform(0.0, 0.9 * (ref["seconds"] - ref["startup"]))
     watcher = UnitWatcher()
     watcher.start()
     p = _start(command(kind, work), work)
     watcher.parent = p.pid
+    first, _ = _first_line(p)  # the random moment is counted from the run set's start (proxrl's first line)
     time.sleep(delay)
     t_signal = time.monotonic()
     before = {d.name: len(rows(d)) for d in run_dirs(kind, work)}
@@ -164,6 +182,7 @@ def trial(kind: str, work: Path, ref: dict[str, Any], rng: random.Random, index:
     except subprocess.TimeoutExpired:
         os.killpg(p.pid, signal.SIGKILL)
         out, err = p.communicate()
+    out = first + out
     t_exit = time.monotonic() - t_signal
     watcher.halt.set()
     watcher.join()

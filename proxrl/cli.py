@@ -665,6 +665,99 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, term)
 
 
+SUBCOMMANDS: dict[str, type] = {
+    "train": TrainArgs,
+    "resume": ResumeArgs,
+    "eval": EvalArgs,
+    "reproduce": ReproduceArgs,
+    "plot": PlotArgs,
+    "sweep": SweepArgs,
+    "summarize": SummarizeArgs,
+}
+DESCRIPTION = (
+    "proxrl: proximity-constrained reinforcement learning (--debug anywhere, or PROXRL_DEBUG=1: an error shows "
+    "its traceback instead of one line)"
+)
+
+FOREIGN_FLAGS = {
+    "--env-id": ("CleanRL's", "--env", "e.g. --env Hopper-v5"),
+    "--total-timesteps": ("CleanRL's and Stable-Baselines3's", "--total-steps", "e.g. --total-steps 1e6"),
+    "--n-envs": ("Stable-Baselines3's", "--num-envs", "e.g. --num-envs 8"),
+    "--n-steps": ("Stable-Baselines3's", "--ppo.num-steps", "steps per env per rollout"),
+    "--learning-rate": ("CleanRL's", "--ppo.learning-rate", "or --a2c.learning-rate"),
+    "--ent-coef": ("CleanRL's", "--ppo.ent-coef", "or --a2c.ent-coef"),
+}
+"""Flags of other libraries' scripts and the flag of proxrl's that does the same (only where the subcommand
+has no flag of that name itself)."""
+
+
+def foreign_flag(name: str, argv: list[str]) -> str | None:
+    """A one-line error for the first flag of another library in ``argv`` (:data:`FOREIGN_FLAGS`) that
+    subcommand ``name`` takes under another name, else None."""
+    if name not in ("train", "reproduce"):
+        return None
+    for arg in argv:
+        if arg == "--":
+            return None
+        flag = arg.split("=", 1)[0]
+        if flag in FOREIGN_FLAGS:
+            whose, ours, example = FOREIGN_FLAGS[flag]
+            if name == "reproduce" and ours != "--env":
+                continue
+            return f"{flag} is {whose} flag; proxrl {name}'s is {ours} ({example}; proxrl {name} --help lists them all)"
+    return None
+
+
+def _int_flags(cls: type, prefix: str = "") -> set[str]:
+    """The command-line flags of the integer settings of dataclass ``cls`` (int, int | None, int | "auto")."""
+    import typing
+
+    out = set()
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        hint = hints[f.name]
+        if f.name == "config" and hint is TrainConfig:  # tyro.conf.arg(name=""): its fields are top-level flags
+            out |= _int_flags(TrainConfig, "")
+        elif dataclasses.is_dataclass(hint):
+            out |= _int_flags(hint, f"{prefix}{f.name}.")
+        elif hint is int or int in typing.get_args(hint):
+            out.add("--" + (prefix + f.name).replace("_", "-"))
+    return out
+
+
+_FLOAT_SYNTAX = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+
+
+def integer_valued_floats(cls: type, argv: list[str]) -> list[str]:
+    """``argv`` with the value of each integer flag of ``cls`` written as an integer-valued float (``1e6``,
+    ``2.5e5``, ``1000.0``: SB3's ``learn(1e6)``) replaced by the integer itself (exactly: decimal, not
+    float); other values are left to tyro, which refuses them (``1.5``)."""
+    from decimal import Decimal, InvalidOperation
+
+    flags = _int_flags(cls)
+
+    def as_int(value: str) -> str:
+        if not _FLOAT_SYNTAX.match(value) or value.lstrip("+-").isdigit():
+            return value
+        try:
+            d = Decimal(value)
+        except InvalidOperation:
+            return value
+        return str(int(d)) if d == d.to_integral_value() and abs(d) < Decimal(2) ** 64 else value
+
+    out = list(argv)
+    for i, arg in enumerate(out):
+        if arg == "--":
+            break
+        flag, eq, value = arg.partition("=")
+        if flag in flags:
+            if eq:
+                out[i] = f"{flag}={as_int(value)}"
+            elif i + 1 < len(out):
+                out[i + 1] = as_int(out[i + 1])
+    return out
+
+
 def _command(argv: list[str]) -> int:
     """Parse ``argv`` (tyro: a usage error exits with status 2) and run the command."""
     from proxrl._jax_setup import configure_jax
@@ -674,21 +767,16 @@ def _command(argv: list[str]) -> int:
     if moved is not None:
         print(f"proxrl: error: {moved}", file=sys.stderr)
         return 2
-    cmd = tyro.extras.subcommand_cli_from_dict(
-        {
-            "train": TrainArgs,
-            "resume": ResumeArgs,
-            "eval": EvalArgs,
-            "reproduce": ReproduceArgs,
-            "plot": PlotArgs,
-            "sweep": SweepArgs,
-            "summarize": SummarizeArgs,
-        },
-        args=argv,
-        prog="proxrl",
-        description="proxrl: proximity-constrained reinforcement learning (--debug anywhere, or PROXRL_DEBUG=1: "
-        "an error shows its traceback instead of one line)",
-    )
+    name, rest = (argv[0], argv[1:]) if argv and argv[0] in SUBCOMMANDS else (None, argv)
+    if name is None:  # proxrl --help, no subcommand or a mistyped one: tyro's list of subcommands
+        cmd = tyro.extras.subcommand_cli_from_dict(SUBCOMMANDS, args=argv, prog="proxrl", description=DESCRIPTION)
+    else:  # one subcommand's parser: a mistyped flag gets suggestions from this subcommand only
+        foreign = foreign_flag(name, rest)
+        if foreign is not None:
+            print(f"proxrl: error: {foreign}", file=sys.stderr)
+            return 2
+        rest = integer_valued_floats(SUBCOMMANDS[name], rest)
+        cmd = tyro.cli(SUBCOMMANDS[name], args=rest, prog=f"proxrl {name}")
     shown, warnings.showwarning = warnings.showwarning, _one_line_warning
     try:
         if isinstance(cmd, TrainArgs):

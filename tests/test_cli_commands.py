@@ -337,3 +337,49 @@ def test_make_run_on_an_existing_run_passes_total_steps_and_says_what_it_ignored
     assert "resumed from checkpoint 2 at step 128" in out, out
     rows = (run / "metrics.csv").read_text().splitlines()
     assert [r.split(",")[1] for r in rows[1:]] == ["1", "2", "3", "4"]
+
+
+# --- usage errors
+
+
+def test_a_mistyped_flag_gets_suggestions_of_its_own_subcommand_only(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["reproduce", "discrete", "--totl-steps", "5"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--total-steps" in err, err
+    assert "proxrl train --help" not in err and "proxrl resume --help" not in err, err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("value, expected", [("1e6", 1_000_000), ("2.5e5", 250_000), ("4096.0", 4096)])
+def test_total_steps_takes_an_integer_valued_float(cli, value, expected, monkeypatch):
+    seen = {}
+
+    def reached(cfg, *args, **kwargs):
+        seen["total_steps"] = cfg.total_steps
+        raise Reached
+
+    monkeypatch.setattr("proxrl.cli.resolve", reached)  # the config the command built, before any work
+    assert cli("train", "--env", "CartPole-v1", "--no-save", "--total-steps", value)[0] == "reached"
+    assert seen["total_steps"] == expected and isinstance(seen["total_steps"], int)
+    assert cli("train", "--env", "CartPole-v1", "--no-save", f"--total-steps={value}")[0] == "reached"
+
+
+def test_a_fractional_total_steps_is_still_refused(cli):
+    status, code, text = cli("train", "--env", "CartPole-v1", "--no-save", "--total-steps", "1.5e0")
+    assert status == "refused" and code == 2 and "--total-steps" in text and "Traceback" not in text
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["train", "--env-id", "CartPole-v1"], "--env-id is CleanRL's flag; proxrl train's is --env"),
+        (["train", "--total-timesteps", "10000"], "proxrl train's is --total-steps"),
+        (["reproduce", "hopper", "--env-id", "Hopper-v5"], "proxrl reproduce's is --env"),
+    ],
+)
+def test_other_libraries_flags_point_to_proxrls(cli, argv, expected):
+    status, code, text = cli(*argv)
+    assert status == "refused" and code == 2, text
+    assert text.strip().splitlines() == [f"proxrl: error: {text.split('error: ', 1)[1].strip()}"]
+    assert expected in text

@@ -239,15 +239,13 @@ def run_units(units: Sequence[Unit], workers: int, log: Callable[[str], Any] = p
     total = len(units)
     todo = [u for u in units if unit_status(u) != "done"]
     done = total - len(todo)
-    log(f"{done}/{total} runs already done; {len(todo)} to run with {workers} worker(s)")
-    if not todo:
-        return
     start = time.time()
     finished = 0
     lock = threading.Lock()
     running: dict[str, subprocess.Popen] = {}
     failures: list[str] = []
     with _Signals() as signals:
+        log(f"{done}/{total} runs already done; {len(todo)} to run with {workers} worker(s)")
 
         def launch(unit: Unit) -> tuple[Unit, str, float] | None:
             with lock:  # a unit is launched only while no signal has come (checked under the lock)
@@ -266,6 +264,8 @@ def run_units(units: Sequence[Unit], workers: int, log: Callable[[str], Any] = p
                     running.pop(str(unit.run_dir), None)
             return _outcome(unit, what, proc.returncode, err, time.time() - t)
 
+        if not todo:
+            return
         passed = 0  # signals passed on to the running units
         with ThreadPoolExecutor(max(1, workers)) as pool:
             pending = {pool.submit(launch, u) for u in todo}
