@@ -10,10 +10,11 @@ give p < 0.05; "no difference" claims need TOST within a stated margin (returns:
 return in the same study; entropy: 0.5 nats); a study at the task's return ceiling draws no verdict; a
 family of cells is Holm-corrected; a cell picked after seeing it counts only its later seeds. Each claim
 below names its study folder, the two methods, the seeds and the old verdict (as its REPORT or README
-stated it). Final return: mean episodic return over the last 100k steps (runs of 200k steps: the last
-10%); final entropy (nats, summed over the action dimensions): the mean of the last 20 iterations, or
-of the final-return window for the studies made by ``proxrl reproduce`` (results/hopper, results/discrete),
-as their REPORTs measured it.
+stated it). Final return: mean episodic return over the last 100k steps, for every run (the 200k-step
+discrete runs included: the window docs/statistics.md states); final entropy (nats, summed over the action
+dimensions): the mean of the last 20 iterations, or of the final-return window for the studies made by
+``proxrl reproduce`` (results/hopper, results/discrete), as their REPORTs measured it. The primary family
+(experiments/PRIMARY.md) opens the file; every other row is labelled exploratory.
 """
 
 from __future__ import annotations
@@ -60,7 +61,9 @@ class Claim:
 
 
 def _window(m: dict[str, np.ndarray]) -> int:
-    return int(min(100_000, max(1, m["global_step"].max() // 10)))
+    """The final-return window docs/statistics.md states: the last 100k steps, whatever the run's length (until
+    issue 35 this took the last 10% of a run shorter than 1M steps, a window the rule did not state)."""
+    return 100_000
 
 
 def run_values(folder: Path, method: str, seeds: list[int], measure: str, reproduce: bool) -> np.ndarray:
@@ -362,6 +365,10 @@ def claims() -> list[Claim]:
             "equivalent",
             equivalence=True,
             reproduce=True,
+            note="re-judged (issue 35) with the window docs/statistics.md states, the last 100k of the 200k steps: "
+            "PC-PPO is above the bonus on 10 of 10 seeds ('holds' is the rule's word for that side), so 'the same "
+            "return' does not stand; the last 10% "
+            "(20k steps), which this script used before without the rule stating it, read equivalent",
         ),
     ]
 
@@ -646,6 +653,31 @@ def task_rows() -> list[dict]:
     return out
 
 
+def primary_section() -> list[str]:
+    """The primary family of experiments/PRIMARY.md: six rows, each "pending" until its study has a verdict."""
+    from primary import CLAIMS, ENVS, OUT, TASKS
+
+    words = {"a": "(a) more stable: smaller largest drawdown", "b": "(b) higher final return (training episodes)"}
+    words["c"] = "(c) more exploration: higher final entropy"
+    seeds = {"hopper": "198 planned (100-297)", "halfcheetah": "162 planned (100-261)"}
+    lines = [
+        "## Primary family (experiments/PRIMARY.md)",
+        "",
+        "Pre-registered in experiments/PRIMARY.md before any of its runs, and sized by experiments/power.py "
+        "(results/primary/POWER.md). Six claims, PC-PPO minus PPO paired by seed, each method tuned on equal "
+        "terms; Holm over exactly these six. **Pending** means no verdict yet: the runs have not finished.",
+        "",
+        "| claim | family | task | seeds | verdict | status |",
+        "|---|---|---|---|---|---|",
+    ]
+    for task in TASKS:
+        n = len(list((OUT / task / "tuning").glob("*.csv"))) if (OUT / task / "tuning").is_dir() else 0
+        status = f"equal-terms tuning, stage 1: {n} new tuning runs committed in results/primary/{task}/tuning"
+        for cid, _, _ in CLAIMS:
+            lines.append(f"| {words[cid]} | primary | {ENVS[task]} | {seeds[task]} | **pending** | {status} |")
+    return [*lines, ""]
+
+
 def _numbers(v: dict, measure: str) -> str:
     d = 2 if measure == "entropy" else 0
     s = f"{v['diff']:+.{d}f} [{v['ci'][0]:.{d}f}, {v['ci'][1]:.{d}f}], perm p = {v['p_perm']:.3f}, t p = {v['p_t']:.3f}"
@@ -687,6 +719,13 @@ def main() -> None:
     lines = [
         "# Every claim under the one rule",
         "",
+        *primary_section(),
+        "## Exploratory claims (every row below)",
+        "",
+        "None of the rows below is in the primary family. Each was chosen, extended or re-judged after its data "
+        "were seen, or was never sized for power, so each is **exploratory**: a lead, not a finding, whatever "
+        "its verdict word. Holm runs only within the families named in a row (the 9-cell grid, the tuned pairs).",
+        "",
         "Command: `.venv/bin/python experiments/verdicts.py` (from the committed CSVs; rule: "
         "[docs/statistics.md](../docs/statistics.md)). Difference = first method minus second, paired by seed; "
         "interval = envelope of the 95% t-interval and the BCa bootstrap interval; perm p = exact sign-flip test; "
@@ -694,13 +733,13 @@ def main() -> None:
         "0.5 nats). Entropy in nats, summed over action dimensions. Per-claim numbers also in "
         "[verdicts.csv](verdicts.csv).",
         "",
-        "| claim | study | seeds | old verdict | new verdict | numbers | why it changed |",
-        "|---|---|---|---|---|---|---|",
+        "| claim | family | study | seeds | old verdict | new verdict | numbers | why it changed |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['text']} | [{r['folder']}]({report_of(r['folder'])}) | {r['n']} ({r['seeds']}) | {r['old']} | "
-            f"**{r['new']}** | {_numbers(r['v'], r['measure'])} | {r['why']} |"
+            f"| {r['text']} | exploratory | [{r['folder']}]({report_of(r['folder'])}) | {r['n']} ({r['seeds']}) | "
+            f"{r['old']} | **{r['new']}** | {_numbers(r['v'], r['measure'])} | {r['why']} |"
         )
     changed = sum(1 for r in rows if r["new"] != r["old_cat"])
     lines += ["", f"{len(rows)} claims; {changed} verdicts change category under the rule."]
