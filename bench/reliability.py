@@ -310,7 +310,7 @@ def corruption_cases(work: Path) -> list[dict]:
 FUZZ: list[list[str]] = [
     *[["train", "--total-steps", v] for v in ("0", "-1", "abc", "1.5", "nan", "", "10")],
     *[["train", "--num-envs", v] for v in ("0", "-3", "x", "2.5", "")],
-    *[["train", "--seed", v] for v in ("-1", "2147483648", "seed", "1e3")],
+    *[["train", "--seed", v] for v in ("-1", "2147483648", "seed", "1e-3")],
     *[["train", "--num-seeds", v] for v in ("0", "-2", "two")],
     *[["train", "--env", v] for v in ("", "NoSuchEnv-v0", "hopper", "Hopper-v99")],
     *[["train", "--algo", v] for v in ("sac", "PPO", "")],
