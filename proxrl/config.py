@@ -176,21 +176,27 @@ class ExactConfig:
     """Cap on the L-BFGS steps that take over when a fixed-point step's residual grows, >= 0 (0: none)."""
 
 
-ANCHORS = ("ema", "previous", "ema_statistic")
-MAGNITUDES = ("constant", "exponential", "linear", "adaptive")
 UPDATES = ("fast", "exact")
 
 
 @dataclass
 class ConstraintConfig:
-    """One proximity constraint k * d(f(anchor), f(theta)) and how it is optimised."""
+    """One proximity constraint k * d(f(anchor), f(theta)) and how it is optimised.
+
+    Each part is ``{name, params}``: a name registered in :mod:`proxrl.registry` (a plugin module loaded
+    with ``--import`` registers more) and its parameters. A parameter ``p`` of the entry ``name`` is read
+    from ``<part>_params[p]``, else from the field ``<name>_<p>`` (``huber_delta``), else from the field
+    ``p`` (``decay``, ``k``, ``k_decay``, ``k_final``, ``target``), else its default
+    (:mod:`proxrl.formulas.settings`, the one mapping for the trainer, PCPPO and sweeps)."""
 
     statistic: str = "entropy"
-    """Proximity statistic f: entropy | mean_action | log_std | std | distribution | value (or a registered name)."""
+    """Proximity statistic f: entropy | mean_action | log_std | std | distribution | value | value_variance |
+    marginal_action_entropy, or a registered name."""
     distance: str = "squared"
-    """Distance d: squared | absolute | huber | inverse_huber | kl."""
+    """Distance d: squared | absolute | huber | inverse_huber | kl, or a registered name."""
     anchor: str = "ema"
-    """Anchor theta-tilde: ema (EMA of parameters) | previous (previous iterate) | ema_statistic (debiased EMA of f)."""
+    """Anchor theta-tilde: ema (EMA of parameters) | previous (previous iterate) | ema_statistic (debiased EMA
+    of f) | initial (theta_0, never moved), or a registered name."""
     decay: float = 0.99
     """EMA decay of the anchor, in [0, 1). Decay 0 equals 'previous'."""
     anchor_every: Literal["step", "iteration"] = "step"
@@ -198,7 +204,7 @@ class ConstraintConfig:
     k: float = 0.01
     """Magnitude k of the proximity constraint, >= 0 (paper: 0.01)."""
     magnitude: str = "constant"
-    """Schedule of k: constant | exponential | linear | adaptive."""
+    """Schedule of k: constant | exponential | linear | adaptive, or a registered name."""
     k_decay: float = 0.999
     """Per-iteration factor of the exponential schedule, in [0, 1]."""
     k_final: float = 0.0
@@ -207,6 +213,14 @@ class ConstraintConfig:
     """Target distance of the adaptive schedule, > 0 (k doubles above 1.5x target, halves below target/1.5)."""
     huber_delta: float = 1.0
     """Delta of the Huber distance, > 0."""
+    statistic_params: EnvKwargs = field(default_factory=dict)
+    """Parameters of the statistic (KEY=VALUE pairs), e.g. a plugin's."""
+    distance_params: EnvKwargs = field(default_factory=dict)
+    """Parameters of the distance (KEY=VALUE pairs), e.g. a plugin's; delta=2 equals --proximity.huber-delta 2."""
+    anchor_params: EnvKwargs = field(default_factory=dict)
+    """Parameters of the anchor (KEY=VALUE pairs), e.g. a plugin's; decay=0.9 equals --proximity.decay 0.9."""
+    magnitude_params: EnvKwargs = field(default_factory=dict)
+    """Parameters of the magnitude (KEY=VALUE pairs), e.g. a plugin's; k_final=0.1 equals --proximity.k-final 0.1."""
 
 
 @dataclass
@@ -409,9 +423,8 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: 
     """Check one active constraint's fields (:func:`check_constraint_fields`) and warn when, with
     ``update`` (the run's), it has no effect; combinations needing the policy are checked when the
     learner is built (:func:`proxrl.learner.build_constraints`)."""
-    check_constraint_fields(c, prefix)
-    follows_params = c.anchor == "previous" or (c.anchor == "ema" and c.decay == 0)
-    if follows_params and update == "fast" and c.anchor_every == "step" and c.k > 0:
+    resolved = check_constraint_fields(c, prefix)
+    if resolved.follows_params and update == "fast" and c.anchor_every == "step" and not resolved.inactive:
         warnings.warn(
             f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
             f"(anchor={c.anchor!r}, decay={c.decay}, anchor_every='step') makes the penalty's gradient zero: "
@@ -420,15 +433,13 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: 
         )
 
 
-def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> None:
-    """ConfigError for a field of the constraint ``c`` (named ``prefix``) outside its range, or a
-    statistic, distance and anchor that do not go together; checked for plain PPO / A2C too."""
-    from proxrl.proximity import distances, statistics
+def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> Any:
+    """ConfigError for a field of the constraint ``c`` (named ``prefix``) outside its range, a name not in
+    the registry, a parameter its entry does not take, or a statistic, distance and anchor that do not go
+    together; checked for plain PPO / A2C too. Returns the resolved constraint
+    (:func:`proxrl.formulas.settings.resolve`, with one k-update for a schedule's length)."""
+    from proxrl.formulas.settings import resolve
 
-    _choice(f"{prefix}.statistic", c.statistic, sorted(statistics.REGISTRY))
-    _choice(f"{prefix}.distance", c.distance, sorted(distances.REGISTRY))
-    _choice(f"{prefix}.anchor", c.anchor, ANCHORS)
-    _choice(f"{prefix}.magnitude", c.magnitude, MAGNITUDES)
     _choice(f"{prefix}.anchor_every", c.anchor_every, ("step", "iteration"))
     _in_range(f"{prefix}.decay", c.decay, 0.0, 1.0, hi_open=True)
     _in_range(f"{prefix}.k", c.k, 0.0, math.inf, hi_open=True)
@@ -436,25 +447,7 @@ def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> N
     _in_range(f"{prefix}.k_final", c.k_final, 0.0, math.inf, hi_open=True)
     _positive(f"{prefix}.target", c.target)
     _positive(f"{prefix}.huber_delta", c.huber_delta)
-    stat = statistics.REGISTRY[c.statistic]
-    dist = distances.REGISTRY[c.distance]
-    if dist.needs_distribution and stat.kind != "distribution":
-        raise ConfigError(
-            f"{prefix}.distance",
-            c.distance,
-            f"the KL distance needs a distribution statistic (e.g. 'distribution'), not '{c.statistic}' ({stat.kind})",
-        )
-    if stat.kind == "distribution" and not dist.needs_distribution:
-        raise ConfigError(
-            f"{prefix}.distance", c.distance, f"statistic '{c.statistic}' is a distribution: use distance 'kl'"
-        )
-    if c.anchor == "ema_statistic" and stat.per_state:
-        raise ConfigError(
-            f"{prefix}.anchor",
-            c.anchor,
-            f"statistic '{c.statistic}' is per state, an EMA of it across batches is meaningless; "
-            "use 'ema' or 'previous'",
-        )
+    return resolve(c, num_updates=1, prefix=prefix)
 
 
 def _check_env_processes(cfg: TrainConfig) -> None:

@@ -25,6 +25,7 @@ This module is a leaf: it imports nothing of proxrl but :mod:`proxrl.errors`, an
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import types
 import typing
 from collections.abc import Callable, Iterator, Mapping
@@ -131,6 +132,31 @@ class Spec:
         """Build the entry from a :attr:`params` instance, a mapping, or keyword values."""
         p = self.parse(params if params is not None else values)
         return self.build(**{f.name: getattr(p, f.name) for f in dataclasses.fields(p)})
+
+    def make(self, params: Any = None, /, **context: Any) -> Any:
+        """Build the entry from ``params`` (as :meth:`parse` takes them) and the build-time ``context``: the
+        facts of the run that are no user's setting (a linear magnitude's ``num_updates``). The builder gets
+        the context entries it names as keyword parameters (all of them if it takes ``**kwargs``); one it
+        needs and the caller lacks raises a :class:`ConfigError`."""
+        p = self.parse(params)
+        kwargs = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
+        sig = inspect.signature(self.build).parameters
+        if any(q.kind is q.VAR_KEYWORD for q in sig.values()):
+            kwargs |= context
+        else:
+            kwargs |= {k: v for k, v in context.items() if k in sig and k not in kwargs}
+        missing = [
+            n
+            for n, q in sig.items()
+            if q.default is q.empty and q.kind in (q.KEYWORD_ONLY, q.POSITIONAL_OR_KEYWORD) and n not in kwargs
+        ]
+        if missing:
+            raise ConfigError(
+                f"{self.kind} {self.name}",
+                self.name,
+                f"needs the build-time context {', '.join(missing)}, which the caller did not give",
+            )
+        return self.build(**kwargs)
 
 
 class Registry(Mapping[str, Spec]):

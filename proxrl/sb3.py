@@ -13,7 +13,7 @@ is updated with the rollout's mean distance. Everything else (rollouts, GAE, cal
 beside ``policy`` and ``policy.optimizer``) and come back with ``PCPPO.load``.
 
 With ``proximity_update="exact"`` (Algorithm 1) the optimizer steps on PPO's loss alone and
-:func:`proxrl.torch.exact.exact_step` then solves the proximal map of the penalty (docs/pytorch.md).
+:func:`proxrl.torch.exact_step` then solves the proximal map of the penalty (docs/pytorch.md).
 
 Example::
 
@@ -29,6 +29,7 @@ rollout's minibatches) beside SB3's ``train/*`` keys.
 from __future__ import annotations
 
 import ast
+import dataclasses
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -43,6 +44,7 @@ from stable_baselines3.common.utils import explained_variance
 from torch.nn import functional as F
 
 import proxrl.torch as pxt
+from proxrl.formulas.settings import resolve
 
 __all__ = ["PCPPO", "policy_output", "make_constraints", "DEFAULT_PROXIMITY"]
 
@@ -79,39 +81,36 @@ def policy_output(policy: ActorCriticPolicy, obs: torch.Tensor | dict[str, torch
     )
 
 
+def _settings_keys() -> set[str]:
+    """The keys a ``proximity=dict(...)`` takes: a ConstraintConfig's (the trainer's), but ``anchor_every``
+    (PCPPO moves the anchors after every optimizer step), plus ``name`` and ``num_updates``."""
+    from proxrl.config import ConstraintConfig
+
+    return ({f.name for f in dataclasses.fields(ConstraintConfig)} - {"anchor_every"}) | {"name", "num_updates"}
+
+
 def _one(spec: Any) -> pxt.Constraint:
-    """A :class:`proxrl.torch.Constraint` from a Constraint or a dict (RL Zoo style hyperparameters)."""
+    """A :class:`proxrl.torch.Constraint` from a Constraint or a dict (RL Zoo style hyperparameters), by the
+    trainer's own mapping (:func:`proxrl.formulas.settings.resolve`): the same names, parameters and defaults."""
     if isinstance(spec, pxt.Constraint):
         return spec
     if isinstance(spec, str):
         spec = ast.literal_eval(spec)
     if not isinstance(spec, Mapping):
         raise TypeError(f"proximity: {spec!r} is neither a proxrl.torch.Constraint nor a dict")
-    s = {**DEFAULT_PROXIMITY, "k": 0.01, **spec}
-    known = {"statistic", "distance", "anchor", "decay", "k", "magnitude", "k_decay", "k_final", "num_updates"}
-    known |= {"target", "huber_delta", "name"}
-    unknown = set(s) - known
+    from proxrl.config import ConstraintConfig
+
+    known = _settings_keys()
+    unknown = set(spec) - known
     if unknown:
-        raise ValueError(f"proximity: unknown keys {sorted(unknown)}; known: {sorted(known)}")
-    anchor = {"ema": pxt.anchors.ema, "ema_statistic": pxt.anchors.ema_statistic}.get(s["anchor"])
-    if s["anchor"] == "previous":
-        anc = pxt.anchors.previous()
-    elif anchor is not None:
-        anc = anchor(float(s["decay"]))
-    else:
-        raise ValueError(f"proximity: anchor={s['anchor']!r}; use ema, previous or ema_statistic")
-    mags = pxt.magnitudes
-    k = float(s["k"])
-    magnitude = {
-        "constant": lambda: mags.constant(k),
-        "exponential": lambda: mags.exponential(k, float(s.get("k_decay", 0.999))),
-        "linear": lambda: mags.linear(k, float(s.get("k_final", 0.0)), int(s["num_updates"])),
-        "adaptive": lambda: mags.adaptive(k, float(s.get("target", 0.01))),
-    }[s.get("magnitude", "constant")]()
-    distance = s["distance"]
-    if distance == "huber":
-        distance = pxt.distances.get("huber", delta=float(s.get("huber_delta", 1.0)))
-    return pxt.constraint(s["statistic"], distance, anc, magnitude, name=s.get("name"))
+        raise ValueError(
+            f"proximity: unknown keys {sorted(unknown)}; known: {sorted(known)} (a plugin's parameters go in "
+            "statistic_params, distance_params, anchor_params or magnitude_params)"
+        )
+    defaults = {f.name: getattr(ConstraintConfig(), f.name) for f in dataclasses.fields(ConstraintConfig)}
+    s = {**defaults, **DEFAULT_PROXIMITY, **spec}
+    resolved = resolve(s, num_updates=s.get("num_updates"))
+    return pxt.constraint(*resolved.parts, name=s.get("name"))
 
 
 def make_constraints(spec: ProximitySpec) -> pxt.ConstraintSet:
@@ -129,7 +128,7 @@ def make_constraints(spec: ProximitySpec) -> pxt.ConstraintSet:
     if isinstance(spec, (pxt.Constraint, Mapping, str)):
         spec = [spec]
     constraints = pxt.combine(*(_one(s) for s in spec))
-    for c in constraints.constraints:
+    for c in constraints.constraints:  # a Constraint given as it is was not resolved
         per_state = getattr(c.statistic, "per_state", False)
         if not c.anchor.tracks_params and per_state:
             raise ValueError(
@@ -192,7 +191,7 @@ class PCPPO(PPO):
 
     Takes PPO's arguments plus ``proximity`` (see :func:`make_constraints`; default: entropy, squared
     distance, EMA anchor with decay 0.99, k = 0.01), ``proximity_update`` (``"fast"``: Algorithm 2, the
-    penalty added to the loss; ``"exact"``: Algorithm 1, :func:`proxrl.torch.exact.exact_step` after
+    penalty added to the loss; ``"exact"``: Algorithm 1, :func:`proxrl.torch.exact_step` after
     the optimizer's step on PPO's loss alone) and ``proximity_exact`` (the inner loop's ``noise``,
     ``step_size``, ``tol``, ``max_steps``, ``fallback_steps``). With every k = 0 the fast update trains
     exactly as ``PPO`` (bit for bit); the exact update does up to rounding.
@@ -311,7 +310,7 @@ class PCPPO(PPO):
                     ppo_loss.backward()
                     torch.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
                     state, obs = self.proximity_states.state, batch.observations
-                    info = pxt.exact.exact_step(
+                    info = pxt.exact_step(
                         self.policy.optimizer,
                         [p for g in self.policy.optimizer.param_groups for p in g["params"]],
                         lambda: constraints.penalty(state, self.policy, policy_output, obs)[0],  # noqa: B023

@@ -58,7 +58,7 @@ def test_plain_ppo_still_validates_the_unused_proximity_fields():
     with pytest.raises(ConfigError, match=r"\[0.0, 1.0\)") as e:
         validate(_cfg(algo="ppo", proximity=ConstraintConfig(decay=5.0)))
     assert e.value.field == "proximity.decay"
-    with pytest.raises(ConfigError, match="must be one of") as e:
+    with pytest.raises(ConfigError, match="must be a registered statistic") as e:
         validate(_cfg(algo="ppo", proximity=ConstraintConfig(statistic="bogus")))
     assert e.value.field == "proximity.statistic"
     validate(_cfg(algo="ppo", proximity=ConstraintConfig(k=0.5)))  # in range: accepted (and unused)

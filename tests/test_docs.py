@@ -32,3 +32,16 @@ def test_custom_network_example_of_docs_extending_trains():
     from proxrl.nets import NETWORKS
 
     assert "normed" in NETWORKS
+
+
+def test_plugin_example_of_docs_extending_works_in_both_frameworks_and_trains():
+    """docs/extending.md's anchor, magnitude and distance with parameters: one registration, used by
+    proxrl.proximity, proxrl.torch and the trainer (issue 33)."""
+    doc = Path(__file__).parents[1] / "docs" / "extending.md"
+    (block,) = [b for b in re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S) if '"halfway"' in b]
+    namespace: dict = {}
+    exec(compile(block, str(doc), "exec"), namespace)
+    ks = [m["proximity/log_std/k"] for m in namespace["result"].metrics]
+    assert all(abs(k - 0.05 * 1.5**i) < 1e-6 * 1.5**i for i, k in enumerate(ks)) and len(ks) == 2
+    assert namespace["jax_constraint"].anchor.name == namespace["torch_constraint"].anchor.name == "halfway"
+    assert namespace["torch_constraint"].magnitude.init().k.dtype.__str__() == "torch.float32"

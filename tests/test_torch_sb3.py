@@ -145,7 +145,7 @@ def test_zoo_style_hyperparameters():
 
 
 def test_constraint_checks():
-    with pytest.raises(ValueError, match="per-state"):
+    with pytest.raises(ValueError, match="per.state"):
         PCPPO("MlpPolicy", "Pendulum-v1", proximity={"statistic": "mean_action", "anchor": "ema_statistic"}, **SMALL)
     with pytest.warns(UserWarning, match="no effect"):
         PCPPO("MlpPolicy", "Pendulum-v1", proximity={"anchor": "previous"}, **SMALL)

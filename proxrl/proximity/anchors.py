@@ -19,7 +19,7 @@ from proxrl.formulas.anchors import (
     previous,
     register,
 )
-from proxrl.formulas.initial import initial
+from proxrl.registry import registry
 
 __all__ = [
     "Anchor",
@@ -27,7 +27,12 @@ __all__ = [
     "StatisticEmaState",
     "ema",
     "ema_statistic",
-    "initial",
     "previous",
     "register",
 ]
+
+
+def __getattr__(name: str):  # an anchor registered later (a built-in file, a plugin): px.anchors.<name>(...)
+    if name in registry("anchor"):
+        return registry("anchor")[name].build
+    raise AttributeError(name)

@@ -36,3 +36,9 @@ __all__ = [
     "value_variance",
     "marginal_action_entropy",
 ]
+
+
+def __getattr__(name: str):  # a statistic registered later (a built-in file, a plugin): px.statistics.<name>
+    if name in REGISTRY:
+        return REGISTRY[name]
+    raise AttributeError(name)

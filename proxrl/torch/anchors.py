@@ -19,8 +19,8 @@ from proxrl.formulas.anchors import (
     previous,
     register,
 )
-from proxrl.formulas.initial import initial
 from proxrl.formulas.xp import torch_namespace
+from proxrl.registry import registry
 
 module_params = torch_namespace().snapshot
 """A detached copy ``{name: tensor}`` of ``module.named_parameters()`` (a dict is copied as is)."""
@@ -31,8 +31,13 @@ __all__ = [
     "StatisticEmaState",
     "ema",
     "ema_statistic",
-    "initial",
     "module_params",
     "previous",
     "register",
 ]
+
+
+def __getattr__(name: str):  # an anchor registered later (a built-in file, a plugin): px.anchors.<name>(...)
+    if name in registry("anchor"):
+        return registry("anchor")[name].build
+    raise AttributeError(name)

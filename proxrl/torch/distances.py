@@ -33,3 +33,9 @@ __all__ = [
     "inverse_huber",
     "kl",
 ]
+
+
+def __getattr__(name: str):  # a distance registered later (a built-in file, a plugin): px.distances.<name>
+    if name in REGISTRY:
+        return REGISTRY[name].fn
+    raise AttributeError(name)
