@@ -2,6 +2,7 @@
 
     .venv/bin/python experiments/power.py                      # the power analysis (results/primary/POWER.md)
     PYTHONPATH=. nice -n 19 .venv/bin/python experiments/primary.py run --task hopper --stage 1 --workers 2
+    .venv/bin/python experiments/primary.py collect --task hopper --sweeps /work/wtstudy/runs/sweeps  # copy finished
 
 This module holds what PRIMARY.md fixes in advance, so that the power analysis, the tuning and the final
 analysis read the same definitions:
@@ -177,6 +178,27 @@ def cmd_run(task: str, stage: int, workers: int) -> list[str]:
     return missing
 
 
+def cmd_collect(task: str, stage: int, sweeps: Path) -> list[str]:
+    """Copy the finished runs of the stage's sweeps under ``sweeps`` (e.g. the frozen worktree's runs/sweeps) to
+    this checkout's results/primary/<task>/tuning, without running anything: a chunk can be committed while the
+    sweep goes on."""
+    from tuning import collect
+
+    from proxrl.experiments.sweep import load_spec
+
+    specs = list(SPEC1[task].items()) if stage == 1 else [("", stage2_spec(task))]
+    missing = []
+    for method, spec in specs:
+        folder = sweeps / str(load_spec(spec).get("name", spec.stem))
+        if not (folder / "sweep.json").exists():
+            missing.append(f"{spec.name}: not started")
+            continue
+        missing += collect(folder, OUT / task / "tuning", method or None)
+    n = len(list((OUT / task / "tuning").glob("*.csv"))) if (OUT / task / "tuning").is_dir() else 0
+    print(f"results/primary/{task}/tuning: {n} CSVs; {len(missing)} run(s) of stage {stage} not finished")
+    return missing
+
+
 def _pick(means: dict[str, float], default: str) -> str:
     """The pre-stated rule: the highest mean; within 1 return unit of it the default wins."""
     best = max(means, key=means.get)
@@ -241,17 +263,20 @@ def cmd_select1(task: str) -> dict[str, tuple[float, float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=["run", "select", "measures"])
+    ap.add_argument("step", choices=["run", "collect", "select", "measures"])
     ap.add_argument("csv", nargs="*", type=Path, help="measures: metrics CSVs")
     ap.add_argument("--task", choices=TASKS)
     ap.add_argument("--stage", type=int, choices=[1, 2], default=1)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--sweeps", type=Path, default=ROOT / "runs" / "sweeps", help="collect: where the sweeps are")
     args = ap.parse_args()
     if args.step == "measures":
         for p in args.csv:
             print(p, measures(p))
     elif args.step == "run":
         cmd_run(args.task, args.stage, args.workers)
+    elif args.step == "collect":
+        cmd_collect(args.task, args.stage, args.sweeps)
     elif args.stage == 1:
         cmd_select1(args.task)
     else:
