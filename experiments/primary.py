@@ -96,12 +96,11 @@ OUT = ROOT / "results" / "primary"
 SPEC1 = {t: {m: ROOT / "experiments" / f"primary_tune_{t}_{m.replace('-', '')}.toml" for m in METHODS} for t in TASKS}
 
 
+SPECS = ROOT / "experiments"  # where select writes the specs it derives
+
+
 def stage2_spec(task: str) -> Path:
-    return ROOT / "experiments" / f"primary_tune_{task}_stage2.toml"
-
-
-def final_spec(task: str) -> Path:
-    return ROOT / "experiments" / f"primary_final_{task}.toml"
+    return SPECS / f"primary_tune_{task}_stage2.toml"
 
 
 def _stem(method: str, overrides: dict) -> str:
@@ -261,6 +260,101 @@ def cmd_select1(task: str) -> dict[str, tuple[float, float]]:
     return chosen
 
 
+FINAL_SEEDS = {"hopper": list(range(100, 298)), "halfcheetah": list(range(100, 262))}  # PRIMARY.md section 3
+LOOKS = 3
+
+
+def final_block_spec(task: str, look: int) -> Path:
+    return SPECS / f"primary_final_{task}_look{look}.toml"
+
+
+def blocks(task: str) -> list[list[int]]:
+    """The final seeds in three equal blocks, in seed order (PRIMARY.md section 5)."""
+    seeds = FINAL_SEEDS[task]
+    k = len(seeds) // LOOKS
+    return [seeds[i * k : (i + 1) * k] for i in range(LOOKS)]
+
+
+def _stage2_candidates(task: str) -> dict[str, list[tuple[dict, str]]]:
+    """Per method: its stage-1 configuration, then the 4 stage-2 ones, as (overrides, CSV stem)."""
+    from tuning import Candidate
+
+    with open(OUT / task / "selection1.csv", newline="") as fh:
+        sel = {
+            r["method"]: (float(r["lr"]), float(r["log_std_init"]))
+            for r in csv.DictReader(fh)
+            if r["selected"] == "True"
+        }
+    out = {}
+    for method in METHODS:
+        lr, ls = sel[method]
+        cell = {"ppo.learning_rate": lr, "policy.log_std_init": ls}
+        base = (
+            {"algo": "pc-ppo", "proximity.k": 0.01, "proximity.decay": 0.99} if method == "pc-ppo" else {"algo": "ppo"}
+        )
+        cands = [({**base, **cell}, stage1_stem(method, lr, ls))]
+        for ov in STAGE2[method]:
+            name = "pc-ppo" if method == "pc-ppo" else "bonus"
+            dflt = (
+                {"algo": "pc-ppo", "proximity.k": 0.01, "proximity.decay": 0.99}
+                if name == "pc-ppo"
+                else {
+                    "algo": "ppo",
+                    "ppo.ent_coef": 0.01,
+                }
+            )
+            cands.append(({**base, **cell, **ov}, Candidate(name, {**dflt, **cell, **ov}).stem))
+        out[method] = cands
+    return out
+
+
+def cmd_select2(task: str) -> dict[str, dict]:
+    """Stage 2's selection (the same rule; a tie within 1 goes to the stage-1 configuration) and the final specs:
+    results/primary/<task>/SELECTION2.md and experiments/primary_final_<task>_look{1,2,3}.toml."""
+    from tuning import _toml_line
+
+    cands = _stage2_candidates(task)
+    lines = [
+        f"# Stage 2 selection on {ENVS[task]} (issue 35, experiments/PRIMARY.md)",
+        "",
+        f"Command: `.venv/bin/python experiments/primary.py select --task {task} --stage 2`. Mean final return over "
+        "tuning seeds 0-9; the highest wins, a tie within 1 goes to the method's stage-1 configuration.",
+        "",
+        "| method | configuration | mean | |",
+        "|---|---|---|---|",
+    ]
+    chosen = {}
+    for method in METHODS:
+        means = {}
+        for _ov, stem in cands[method]:
+            vals = []
+            for seed in TUNING_SEEDS:
+                m = read_metrics(OUT / task / "tuning" / f"{stem}_seed{seed}.csv")
+                vals.append(final_return(m["global_step"], m["episodic_return"], WINDOW))
+            means[stem] = float(np.mean(vals))
+        pick = _pick(means, cands[method][0][1])
+        chosen[method] = next(ov for ov, stem in cands[method] if stem == pick)
+        for stem, v in sorted(means.items(), key=lambda kv: -kv[1]):
+            lines.append(f"| {method} | {stem} | {v:.0f} | {'**selected**' if stem == pick else ''} |")
+    (OUT / task / "SELECTION2.md").write_text("\n".join(lines) + "\n")
+    for look, seeds in enumerate(blocks(task), start=1):
+        spec = [
+            f"# Written by `experiments/primary.py select --task {task} --stage 2` (issue 35, experiments/PRIMARY.md):",
+            f"# the final runs of look {look} of {LOOKS}, seeds {seeds[0]}-{seeds[-1]}, each method as stage 2 chose.",
+            f'name = "primary-final-{task}-look{look}"',
+            f"seeds = {seeds}",
+            "",
+            "[base]",
+            f'env = "{ENVS[task]}"',
+            "total_steps = 1000000",
+        ]
+        for method in METHODS:
+            spec += ["", "[[configs]]"] + [_toml_line(k, v) for k, v in chosen[method].items()]
+        final_block_spec(task, look).write_text("\n".join(spec) + "\n")
+    print("\n".join(lines))
+    return chosen
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("step", choices=["run", "collect", "select", "measures"])
@@ -280,7 +374,7 @@ def main() -> None:
     elif args.stage == 1:
         cmd_select1(args.task)
     else:
-        raise SystemExit("stage 2's selection and the final spec: not written yet (PRIMARY.md states the rule)")
+        cmd_select2(args.task)
 
 
 if __name__ == "__main__":

@@ -51,3 +51,45 @@ def test_the_sds_the_issue_quotes_come_from_the_committed_csvs():
         for f, s in (("halfcheetah_seeds", range(10)), ("confirm_halfcheetah_1m", range(10, 20)))
     ]
     assert hc == pytest.approx([785, 984], abs=2)
+
+
+def _fake_run(path, level: float) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    steps = np.arange(1, 489) * 2048
+    with open(path, "w") as fh:
+        fh.write("global_step,episodic_return,entropy\n")
+        for s in steps:
+            fh.write(f"{s},{level * s / steps[-1]},1.0\n")
+
+
+def test_two_stage_selection_writes_the_stage2_spec_and_three_final_blocks(tmp_path, monkeypatch):
+    import experiments.primary as P
+    from proxrl.experiments.sweep import configurations, load_spec
+
+    monkeypatch.setattr(P, "OUT", tmp_path / "primary")
+    monkeypatch.setattr(P, "SPECS", tmp_path)
+    tun = tmp_path / "primary" / "hopper" / "tuning"
+    best = {"ppo": (1e-3, -1.0), "pc-ppo": (1e-4, 0.5)}
+    for method in P.METHODS:
+        for lr, ls in P.GRID:
+            for seed in P.TUNING_SEEDS:
+                _fake_run(
+                    tun / f"{P.stage1_stem(method, lr, ls)}_seed{seed}.csv", 2000 + 500 * ((lr, ls) == best[method])
+                )
+    chosen = P.cmd_select1("hopper")
+    assert chosen == best
+    spec = load_spec(P.stage2_spec("hopper"))
+    cfgs = configurations(spec)
+    assert len(cfgs) == 8 and spec["seeds"] == P.TUNING_SEEDS
+    assert all(c["ppo.learning_rate"] == best[c["algo"]][0] for c in cfgs)
+    # stage 2: every candidate ties with the stage-1 configuration but PC-PPO's k 0.03 / decay 0.999, 2 above
+    for cands in P._stage2_candidates("hopper").values():
+        for ov, stem in cands[1:]:
+            win = ov.get("proximity.k") == 0.03 and ov.get("proximity.decay") == 0.999
+            for seed in P.TUNING_SEEDS:
+                _fake_run(tun / f"{stem}_seed{seed}.csv", 2500 + (2 if win else 0.5))
+    chosen2 = P.cmd_select2("hopper")
+    assert chosen2["pc-ppo"]["proximity.k"] == 0.03 and "ppo.ent_coef" not in chosen2["ppo"]
+    looks = [load_spec(P.final_block_spec("hopper", k)) for k in (1, 2, 3)]
+    assert [lk["seeds"][0] for lk in looks] == [100, 166, 232] and sum(len(lk["seeds"]) for lk in looks) == 198
+    assert len(configurations(looks[0])) == 2
