@@ -1,14 +1,18 @@
 # Two commands for a fresh machine: `make run` and `make test`.
 #   make run   installs the core only (pip install -e .: JAX, Flax, Gymnasium + MuJoCo, ...; about 1.1 GB)
+#   make setup-torch  the core plus the PyTorch extras (.[sb3]: PyTorch's CPU wheel, Stable-Baselines3,
+#              TensorBoard; about 2.0 GB in all)
 #   make test  installs what the test suite and the docs build need (.[test]: the core plus pytest, ruff, Ray,
-#              EnvPool, MJX, W&B, MkDocs, PyTorch's CPU wheel and Stable-Baselines3; about 3 GB)
+#              EnvPool, MJX, W&B, MkDocs, PyTorch's CPU wheel and Stable-Baselines3; about 3.5 GB)
+# (sizes: bench/install_sizes.py, the files of each set as installed, measured 2026-12-22; du -sh .venv agrees)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 CORE_STAMP := $(VENV)/.installed-core
 TEST_STAMP := $(VENV)/.installed-test
+TORCH_STAMP := $(VENV)/.installed-torch
 
-.PHONY: run test test-isa setup setup-test lint format docs docs-serve bench clean
+.PHONY: run test test-isa setup setup-test setup-torch lint format docs docs-serve bench clean
 
 $(BIN)/python:
 	@echo ">> creating the virtual environment $(VENV) ($(PYTHON) -m venv)"
@@ -23,7 +27,7 @@ $(CORE_STAMP): pyproject.toml | $(BIN)/python
 
 $(TEST_STAMP): pyproject.toml | $(BIN)/python
 	@echo ">> installing proxrl with the test extras (.[test]: pytest, ruff, hypothesis, Ray, EnvPool, MJX, W&B, MkDocs,"
-	@echo ">> PyTorch (CPU) and Stable-Baselines3): about 3 GB; 5-10 minutes on a 2-core machine with a fast connection, once"
+	@echo ">> PyTorch (CPU) and Stable-Baselines3): about 3.5 GB; 5-10 minutes on a 2-core machine with a fast connection, once"
 	$(BIN)/pip install --progress-bar off torch==2.13.0  # the CPU wheel first, so that stable-baselines3 never pulls a CUDA build
 	$(BIN)/pip install --progress-bar off -e ".[test]"
 	@touch $@ $(CORE_STAMP)
@@ -31,6 +35,16 @@ $(TEST_STAMP): pyproject.toml | $(BIN)/python
 setup: $(CORE_STAMP)
 
 setup-test: $(TEST_STAMP)
+
+## The PyTorch route (docs/pytorch.md): proxrl.sb3.PCPPO, proxrl.torch and examples/cleanrl_pc_ppo.py.
+$(TORCH_STAMP): pyproject.toml | $(BIN)/python
+	@echo ">> installing proxrl with the PyTorch extras (.[sb3]: PyTorch's CPU wheel, Stable-Baselines3, TensorBoard):"
+	@echo ">> about 2.0 GB with the core; 3-6 minutes on a 2-core machine with a fast connection, once"
+	$(BIN)/pip install --progress-bar off torch==2.13.0  # the CPU wheel first, so that stable-baselines3 never pulls a CUDA build
+	$(BIN)/pip install --progress-bar off -e ".[sb3]"
+	@touch $@ $(CORE_STAMP)
+
+setup-torch: $(TORCH_STAMP)
 
 RUN_DIR ?= runs/pc-ppo-hopper
 # more `proxrl train` options for `make run`, e.g. make run ARGS="--total-steps 200000 --env-processes 2"
