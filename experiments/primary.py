@@ -355,13 +355,163 @@ def cmd_select2(task: str) -> dict[str, dict]:
     return chosen
 
 
+# ---- the final runs: evaluation and the per-look report (PRIMARY.md sections 1, 2 and 5) -------------------------
+
+EVAL = {"episodes": 20, "seed": 12345, "deterministic": True}  # `proxrl eval RUN --episodes 20 --seed 12345`
+ALPHA = 0.05
+
+
+def cmd_collect_final(task: str, look: int, sweeps: Path) -> list[str]:
+    """Copy the finished final runs of one look's sweep to results/primary/<task>/<method>_seed<s>.csv and evaluate
+    each (deterministic episodes, EVAL) into results/primary/<task>/eval.csv (a run already there is skipped)."""
+    import json
+
+    from tuning import collect
+
+    from proxrl.evaluate import evaluate
+    from proxrl.experiments.sweep import load_spec
+
+    spec = final_block_spec(task, look)
+    folder = sweeps / str(load_spec(spec)["name"])
+    missing = collect(folder, OUT / task, stem=False)
+    path = OUT / task / "eval.csv"
+    done = set()
+    if path.exists():
+        with open(path, newline="") as fh:
+            done = {(r["method"], int(r["seed"])) for r in csv.DictReader(fh)}
+    new = not path.exists()
+    with open(path, "a", newline="") as fh:
+        w = csv.writer(fh)
+        if new:
+            w.writerow(["method", "seed", "eval_return", "episodes", "eval_seed"])
+        for t in json.loads((folder / "sweep.json").read_text())["trials"]:
+            method = "pc-ppo" if t["config"]["algo"] == "pc-ppo" else "ppo"
+            if (method, int(t["seed"])) in done or not (OUT / task / f"{method}_seed{t['seed']}.csv").exists():
+                continue
+            rets, _ = evaluate(Path(t["run_dir"]), EVAL["episodes"], EVAL["seed"], deterministic=EVAL["deterministic"])
+            w.writerow([method, t["seed"], f"{float(np.mean(rets)):.6g}", EVAL["episodes"], EVAL["seed"]])
+            fh.flush()
+    return missing
+
+
+def looks_taken(task: str, out: Path | None = None) -> int:
+    """How many blocks of the task's final seeds are complete (both methods' CSVs there)."""
+    out = out or OUT
+    k = 0
+    for block in blocks(task):
+        if all((out / task / f"{m}_seed{s}.csv").exists() for m in METHODS for s in block):
+            k += 1
+        else:
+            break
+    return k
+
+
+def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict[tuple[str, str], float]) -> dict:
+    """The group-sequential graphical Holm of PRIMARY.md over the six claims.
+
+    ``diffs[(task, claim id)]``: the per-seed differences PC-PPO minus PPO at each look taken so far (cumulative);
+    ``sesoi``: the equivalence margin of each claim. Each claim starts at level 0.05 / 6. A claim is decided at the
+    first look where the rule (``proxrl.analysis.verdict``) puts its interval off 0 and its sign-flip p is below
+    that look's O'Brien-Fleming threshold for the claim's current level (``power.obf_bounds``). A decided claim's
+    level goes, in equal shares, to the claims still open, and the search repeats until nothing changes. An open
+    claim whose mean difference is not on the paper's side at an interim look is stopped for futility
+    (non-binding). At the last look, an open claim is equivalent if TOST < 0.05 / 6 against its margin."""
+    from power import obf_bounds
+
+    from proxrl.analysis import tost, verdict
+
+    direction = {cid: d for cid, _, d in CLAIMS}
+    level = {key: ALPHA / len(FAMILY) for key in diffs}
+    decided: dict = {}
+
+    def read(key):
+        """The claim's first event in look order at its current level: efficacy, futility, or still open."""
+        per_look, dr = diffs[key], direction[key[1]]
+        bounds = obf_bounds(level[key], LOOKS)
+        for look, d in enumerate(per_look):
+            v = verdict(d, np.zeros_like(d), direction=dr)
+            side = 1 if v["ci"][0] > 0 else (-1 if v["ci"][1] < 0 else 0)
+            base = {"look": look + 1, "v": v, "threshold": bounds[look], "level": level[key]}
+            if side != 0 and v["p_perm"] < bounds[look]:
+                return {**base, "verdict": "holds" if side == dr else "contradicted"}
+            if look + 1 < LOOKS and dr * d.mean() <= 0:
+                return {**base, "verdict": "inconclusive (stopped for futility)"}
+        return {**base, "verdict": "open"}
+
+    while True:
+        reads = {key: read(key) for key in diffs if key not in decided}
+        new = [key for key, r in reads.items() if r["verdict"] in ("holds", "contradicted")]
+        if not new:
+            break
+        key = min(new, key=lambda k: reads[k]["v"]["p_perm"])  # one rejection at a time, then recycle
+        decided[key] = reads[key]
+        still = [k for k, r in reads.items() if k != key and r["verdict"] == "open"]
+        for k in still:
+            level[k] += level[key] / len(still)
+    out = {**reads, **decided}
+    for key, r in out.items():
+        if r["verdict"] == "open" and len(diffs[key]) == LOOKS:
+            d = diffs[key][-1]
+            r["p_tost"] = tost(d, np.zeros_like(d), sesoi[key])
+            r["verdict"] = "equivalent" if r["p_tost"] < ALPHA / len(FAMILY) else "inconclusive"
+    return out
+
+
+def cmd_report(out: Path | None = None) -> list[str]:
+    """results/primary/REPORT.md at the looks taken so far: the six claims under the group-sequential Holm."""
+    out = out or OUT
+    diffs, sesoi, seeds_used = {}, {}, {}
+    for task in TASKS:
+        k = looks_taken(task, out)
+        if k == 0:
+            continue
+        seeds = [s for b in blocks(task)[:k] for s in b]
+        meas = {m: [measures(out / task / f"{m}_seed{s}.csv") for s in seeds] for m in METHODS}
+        ppo_mean = float(np.mean([x["final_return"] for x in meas["ppo"]]))
+        for cid, measure, _ in CLAIMS:
+            d = np.array([a[measure] - b[measure] for a, b in zip(meas["pc-ppo"], meas["ppo"], strict=True)])
+            cum = [d[: len(b) * (i + 1)] for i, b in enumerate(blocks(task)[:k])]
+            diffs[(task, cid)] = cum
+            sesoi[(task, cid)] = 0.5 if measure == "final_entropy" else 0.1 * abs(ppo_mean)
+            seeds_used[(task, cid)] = len(seeds)
+    dec = family_decisions(diffs, sesoi) if diffs else {}
+    lines = [
+        "# The primary family (issue 35): verdicts at the looks taken",
+        "",
+        "Command: `.venv/bin/python experiments/primary.py report`. Plan: experiments/PRIMARY.md (the rule, Holm "
+        "over the six claims in its group-sequential form, the O'Brien-Fleming thresholds, futility, TOST at "
+        "0.05/6). Differences PC-PPO minus PPO, paired by seed.",
+        "",
+        "| task | claim | seeds used | look | difference | 95% interval | sign-flip p | threshold | verdict |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for task in TASKS:
+        for cid, measure, _ in CLAIMS:
+            key = (task, cid)
+            if key not in dec:
+                lines.append(f"| {ENVS[task]} | ({cid}) {measure} | 0 | - | - | - | - | - | **pending** |")
+                continue
+            r, v = dec[key], dec[key]["v"]
+            dig = 2 if measure == "final_entropy" else 0
+            word = r["verdict"] if r["verdict"] != "open" else f"open (pending look {r['look'] + 1})"
+            lines.append(
+                f"| {ENVS[task]} | ({cid}) {measure} | {seeds_used[key]} | {r['look']} | {v['diff']:+.{dig}f} | "
+                f"[{v['ci'][0]:.{dig}f}, {v['ci'][1]:.{dig}f}] | {v['p_perm']:.2g} | {r['threshold']:.2g} | "
+                f"**{word}** |"
+            )
+    (out / "REPORT.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=["run", "collect", "select", "measures"])
+    ap.add_argument("step", choices=["run", "collect", "select", "final-collect", "report", "measures"])
     ap.add_argument("csv", nargs="*", type=Path, help="measures: metrics CSVs")
     ap.add_argument("--task", choices=TASKS)
     ap.add_argument("--stage", type=int, choices=[1, 2], default=1)
     ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--look", type=int, choices=[1, 2, 3], default=1)
     ap.add_argument("--sweeps", type=Path, default=ROOT / "runs" / "sweeps", help="collect: where the sweeps are")
     args = ap.parse_args()
     if args.step == "measures":
@@ -371,6 +521,10 @@ def main() -> None:
         cmd_run(args.task, args.stage, args.workers)
     elif args.step == "collect":
         cmd_collect(args.task, args.stage, args.sweeps)
+    elif args.step == "final-collect":
+        cmd_collect_final(args.task, args.look, args.sweeps)
+    elif args.step == "report":
+        cmd_report()
     elif args.stage == 1:
         cmd_select1(args.task)
     else:

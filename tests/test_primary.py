@@ -93,3 +93,39 @@ def test_two_stage_selection_writes_the_stage2_spec_and_three_final_blocks(tmp_p
     looks = [load_spec(P.final_block_spec("hopper", k)) for k in (1, 2, 3)]
     assert [lk["seeds"][0] for lk in looks] == [100, 166, 232] and sum(len(lk["seeds"]) for lk in looks) == 198
     assert len(configurations(looks[0])) == 2
+
+
+def test_family_decisions_look_order_futility_recycling_and_equivalence():
+    import experiments.primary as P
+
+    rng = np.random.default_rng(1)
+    n = [20, 40, 60]
+    big = rng.normal(3.0, 1.0, 60)  # far above 0: passes at look 2 (look 1's threshold is out of reach)
+    wrong = rng.normal(-1.0, 1.0, 60)  # below 0 on a claim whose paper side is above: futile at look 1
+    null = np.tile([0.3, -0.28], 30)  # mean +0.01 at every look: never futile, never significant, within ±1
+    diffs = {
+        ("hopper", "b"): [big[:k] for k in n],
+        ("hopper", "c"): [wrong[:k] for k in n],
+        ("halfcheetah", "b"): [null[:k] for k in n],
+    }
+    dec = P.family_decisions(diffs, {k: 1.0 for k in diffs})
+    assert dec[("hopper", "b")]["verdict"] == "holds" and dec[("hopper", "b")]["look"] == 2
+    assert dec[("hopper", "c")]["verdict"].startswith("inconclusive (stopped for futility)")
+    assert dec[("hopper", "c")]["look"] == 1
+    assert dec[("halfcheetah", "b")]["verdict"] == "equivalent"
+    # the open claim got a share of the decided claim's level (graphical Holm): above 0.05 / 6
+    assert dec[("halfcheetah", "b")]["level"] > 0.05 / 6
+
+
+def test_report_reads_the_complete_blocks_only(tmp_path):
+    import experiments.primary as P
+
+    out = tmp_path / "primary"
+    first = P.blocks("hopper")[0]
+    for s in first:
+        for m, lvl in (("ppo", 2000), ("pc-ppo", 1900)):
+            _fake_run(out / "hopper" / f"{m}_seed{s}.csv", lvl + s)
+    assert P.looks_taken("hopper", out) == 1 and P.looks_taken("halfcheetah", out) == 0
+    text = "\n".join(P.cmd_report(out))
+    assert "| Hopper-v5 | (b) final_return | 66 | 1 |" in text and "stopped for futility" in text
+    assert text.count("**pending**") == 3  # HalfCheetah has no complete block
