@@ -71,6 +71,13 @@ def check_obs_space(env_id: str, obs_space: gym.Space) -> None:
         raise ConfigError("env", env_id, f"has observation dtype {obs_space.dtype}; a numeric dtype is needed")
 
 
+def _entry_module(entry_point: Any) -> str:
+    """The module of a Gymnasium entry point ("pkg.mod:Class" or a callable)."""
+    if isinstance(entry_point, str):
+        return entry_point.partition(":")[0]
+    return getattr(entry_point, "__module__", "") or ""
+
+
 def check_env_id(env_id: str) -> None:
     """Raise :class:`ConfigError` for an unregistered id, suggesting the closest registered one.
 
@@ -79,14 +86,19 @@ def check_env_id(env_id: str) -> None:
 
     module = env_module(env_id)
     if module is not None:
+        before = set(gym.registry)
         problem = import_problem(module)
         if problem is not None:
             raise ConfigError("env", env_id, f"names the module {module!r}, which {problem}")
         name = env_id.partition(":")[2]
         if name not in gym.registry:
-            raise ConfigError(
-                "env", env_id, f"importing {module} did not register {name!r}{closest(name, list(gym.registry))}"
-            )
+            own = [  # the ids this import added, and those whose entry point is in the module
+                i
+                for i, spec in gym.registry.items()
+                if i not in before or _entry_module(spec.entry_point).split(".")[0] == module
+            ]
+            said = f"; it registered {', '.join(own)}{closest(name, own)}" if own else closest(name, list(gym.registry))
+            raise ConfigError("env", env_id, f"importing {module} did not register {name!r}{said}")
         return
     if env_id not in gym.registry:
         raise ConfigError("env", env_id, f"is not a registered Gymnasium id{closest(env_id, list(gym.registry))}")
@@ -135,12 +147,15 @@ def build_vec_env(
             raise EnvError(env_failure(env_id, e, "could not be created")) from e
         raise ConfigError("env_kwargs", env_kwargs, f"were rejected by {env_id}'s constructor ({e})") from None
     except Exception as e:  # noqa: BLE001 - the env's constructor (or a missing optional dependency of it)
-        raise EnvError(env_failure(env_id, e, "could not be created")) from e
+        kw = f" with env_kwargs {env_kwargs}" if env_kwargs else ""
+        raise EnvError(env_failure(env_id, e, f"could not be created{kw}")) from e
     try:
         check_spaces(env_id, envs.single_observation_space, envs.single_action_space)
         probe_env(env_id, envs)
-    except (ConfigError, EnvError):
+    except (ConfigError, EnvError) as e:
         envs.close()
+        if isinstance(e, EnvError) and env_kwargs:  # the first reset or step, of an env made with these kwargs
+            raise EnvError(f"{e} (the env was made with env_kwargs {env_kwargs})") from e
         raise
     if isinstance(envs, gym.vector.SyncVectorEnv):
         guard_envs(env_id, envs)

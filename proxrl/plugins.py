@@ -43,7 +43,11 @@ def parse_env_kwargs(pairs: Iterable[str]) -> dict[str, Any]:
             raise ConfigError("env_kwargs", pair, "each item must be KEY=VALUE with KEY a Python identifier")
         try:
             out[key] = json.loads(text)
-        except ValueError:
+        except ValueError as e:
+            if text.lstrip()[:1] in ("[", "{", '"'):  # meant as JSON (a list, a dict, a quoted string): refuse
+                raise ConfigError(
+                    "env_kwargs", pair, f"the value of {key} is not valid JSON ({e}); quote a string as {key}='\"...\"'"
+                ) from None
             out[key] = text
     return out
 

@@ -98,6 +98,9 @@ def newest_checkpoint(run_dir: Path | str) -> tuple[Path, dict[str, Any]]:
     from proxrl.checkpoint import CheckpointError, scan_checkpoints
 
     run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        what = "is a file, not a run directory" if run_dir.exists() else "does not exist"
+        raise CheckpointError(f"{run_dir} {what}: give the folder of a run written by proxrl train", "none")
     intact, skipped = scan_checkpoints(run_dir / "checkpoints")
     if not intact:
         why = "; ".join(f"{s.path.name}: {s.reason}" for s in skipped) or "none was written"

@@ -383,3 +383,106 @@ def test_other_libraries_flags_point_to_proxrls(cli, argv, expected):
     assert status == "refused" and code == 2, text
     assert text.strip().splitlines() == [f"proxrl: error: {text.split('error: ', 1)[1].strip()}"]
     assert expected in text
+
+
+# --- envs and their kwargs
+
+
+def test_a_malformed_env_kwargs_value_is_refused_naming_its_key(capsys):
+    from proxrl.plugins import parse_env_kwargs
+
+    for pair, key in (("g=[10", "g"), ("size={bad", "size"), ('name="x', "name")):
+        with pytest.raises(ValueError, match=rf"the value of {key} is not valid JSON"):
+            parse_env_kwargs([pair])
+    assert parse_env_kwargs(["g=10", "name=x", "xs=[1, 2]"]) == {"g": 10, "name": "x", "xs": [1, 2]}
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--env", "Pendulum-v1", "--no-save", "--env-kwargs", "g=[10"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "the value of g is not valid JSON" in " ".join(err.split()), err
+
+
+class _FailsAtFirstStep:
+    """A Gymnasium env factory whose env raises at its first step, with the kwargs it was given."""
+
+    def __init__(self, **kwargs):
+        import gymnasium as gym
+        import numpy as np
+
+        class Env(gym.Env):
+            observation_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+            action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+            def reset(self, *, seed=None, options=None):
+                super().reset(seed=seed)
+                return np.zeros(3, np.float32), {}
+
+            def step(self, action):
+                raise RuntimeError(f"diverged with friction {kwargs.get('friction')}")
+
+        self.env = Env()
+
+
+def _first_step_fails(**kwargs):
+    return _FailsAtFirstStep(**kwargs).env
+
+
+def _constructor_fails(**kwargs):
+    raise ValueError(f"no track of width {kwargs.get('width')}")
+
+
+@pytest.fixture
+def kwarg_envs():
+    import gymnasium as gym
+
+    gym.register("ProxrlKwFirstStep-v0", entry_point=_first_step_fails, max_episode_steps=50)
+    gym.register("ProxrlKwBadInit-v0", entry_point=_constructor_fails, max_episode_steps=50)
+    yield
+    for env_id in ("ProxrlKwFirstStep-v0", "ProxrlKwBadInit-v0"):
+        gym.registry.pop(env_id, None)
+
+
+@pytest.mark.parametrize(
+    "env_id, kwargs, said",
+    [
+        ("ProxrlKwBadInit-v0", "width=3", "could not be created with env_kwargs {'width': 3}: ValueError: no track"),
+        ("ProxrlKwFirstStep-v0", "friction=0.5", "(the env was made with env_kwargs {'friction': 0.5})"),
+    ],
+)
+def test_env_construction_and_first_step_errors_name_the_kwargs(kwarg_envs, capsys, env_id, kwargs, said):
+    argv = ["train", "--env", env_id, "--env-kwargs", kwargs, "--no-save", "--num-envs", "1", "--algo", "ppo"]
+    argv += ["--total-steps", "64", "--ppo.num-steps", "64", "--ppo.num-minibatches", "1", "--env-processes", "1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    line = err.strip().splitlines()[-1]
+    assert "Traceback" not in err and line.startswith(f"proxrl: error: environment {env_id}"), err
+    assert said in line, line
+
+
+def test_a_module_qualified_id_suggests_what_the_module_registered(tmp_path, monkeypatch, capsys):
+    (tmp_path / "proxrl_kw_module.py").write_text(
+        "import gymnasium as gym\n"
+        "gym.register('ProxrlKwMine-v0', entry_point='gymnasium.envs.classic_control:CartPoleEnv')\n"
+        "gym.register('ProxrlKwOther-v1', entry_point='gymnasium.envs.classic_control:CartPoleEnv')\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        assert main(["train", "--env", "proxrl_kw_module:ProxrlKwMine-v1", "--no-save"]) == 2
+    finally:
+        import gymnasium as gym
+
+        for env_id in ("ProxrlKwMine-v0", "ProxrlKwOther-v1"):
+            gym.registry.pop(env_id, None)
+    line = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "importing proxrl_kw_module did not register 'ProxrlKwMine-v1'; it registered ProxrlKwMine-v0," in line
+    assert "(did you mean 'ProxrlKwMine-v0'?)" in line and "Hopper" not in line, line
+
+
+def test_load_of_a_folder_that_does_not_exist_says_so(tmp_path):
+    import proxrl
+    from proxrl.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match=r"runs/nope does not exist: give the folder of a run"):
+        proxrl.load("runs/nope")
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(CheckpointError, match=r"is a file, not a run directory"):
+        proxrl.load(tmp_path / "f")
