@@ -665,7 +665,8 @@ def primary_section() -> list[str]:
         "",
         "Pre-registered in experiments/PRIMARY.md before any of its runs, and sized by experiments/power.py "
         "(results/primary/POWER.md). Six claims, PC-PPO minus PPO paired by seed, each method tuned on equal "
-        "terms; Holm over exactly these six. **Pending** means no verdict yet: the runs have not finished.",
+        "terms; Holm over exactly these six. **Pending** means no verdict yet: the runs have not finished. "
+        "Verdicts per look: [primary/REPORT.md](primary/REPORT.md) (`experiments/primary.py report`).",
         "",
         "| claim | family | task | seeds | verdict | status |",
         "|---|---|---|---|---|---|",
