@@ -167,7 +167,6 @@ def trial(kind: str, work: Path, ref: dict[str, Any], rng: random.Random, index:
     time.sleep(delay)
     t_signal = time.monotonic()
     before = {d.name: len(rows(d)) for d in run_dirs(kind, work)}
-    running = [pid for pid, (first, last) in watcher.seen.items() if last >= t_signal - 0.05]
     if sig == signal.SIGINT:
         os.killpg(p.pid, sig)  # a terminal's Ctrl-C: the whole process group
     else:
@@ -204,7 +203,6 @@ def trial(kind: str, work: Path, ref: dict[str, Any], rng: random.Random, index:
         "exit_after_s": round(t_exit, 2),
         "line": last,
         "traceback": "Traceback" in err or "Traceback" in out,
-        "units_running_at_signal": len(running),
         "launched_after_signal": launched_after,
         "done": done,
         "checkpointed": partial,
