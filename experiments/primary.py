@@ -499,8 +499,60 @@ def cmd_report(out: Path | None = None) -> list[str]:
                 f"[{v['ci'][0]:.{dig}f}, {v['ci'][1]:.{dig}f}] | {v['p_perm']:.2g} | {r['threshold']:.2g} | "
                 f"**{word}** |"
             )
+    lines += ["", *secondary_lines(out)]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
+    return lines
+
+
+def _iqr(x: np.ndarray) -> float:
+    q1, q3 = np.percentile(x, [25, 75])
+    return float(q3 - q1)
+
+
+def secondary_lines(out: Path) -> list[str]:
+    """PRIMARY.md section 2's secondary readings, outside the family: the evaluation return beside (b) (the rule,
+    Holm over the two tasks) and the spread across seeds (IQR ratio PC-PPO / PPO, paired seed bootstrap)."""
+    from proxrl.analysis import holm, verdict
+
+    lines = ["Secondary readings (outside the family; PRIMARY.md section 2):", ""]
+    evals, spreads = {}, {}
+    for task in TASKS:
+        k = looks_taken(task, out)
+        if k == 0:
+            continue
+        seeds = [s for b in blocks(task)[:k] for s in b]
+        path = out / task / "eval.csv"
+        if path.exists():
+            with open(path, newline="") as fh:
+                ev = {(r["method"], int(r["seed"])): float(r["eval_return"]) for r in csv.DictReader(fh)}
+            if all((m, s) in ev for m in METHODS for s in seeds):
+                a, b = (np.array([ev[(m, s)] for s in seeds]) for m in ("pc-ppo", "ppo"))
+                evals[task] = verdict(a, b, margin=0.1 * abs(b.mean()))
+        fr = {m: np.array([measures(out / task / f"{m}_seed{s}.csv")["final_return"] for s in seeds]) for m in METHODS}
+        rng = np.random.default_rng(0)
+        idx = rng.integers(0, len(seeds), (10_000, len(seeds)))
+        ratios = np.array([_iqr(fr["pc-ppo"][i]) / max(_iqr(fr["ppo"][i]), 1e-12) for i in idx])
+        point = _iqr(fr["pc-ppo"]) / max(_iqr(fr["ppo"]), 1e-12)
+        spreads[task] = (point, *np.quantile(ratios, [0.025, 0.975]), len(seeds))
+    adj = dict(zip(evals, holm([v["p_perm"] for v in evals.values()]), strict=True)) if evals else {}
+    for task in TASKS:
+        if task in evals:
+            v = evals[task]
+            word = v["verdict"] if v["verdict"] == "inconclusive" or adj[task] < ALPHA else "inconclusive (Holm)"
+            lines.append(
+                f"- {ENVS[task]}, evaluation return (20 deterministic episodes), PC-PPO minus PPO: {v['diff']:+.0f} "
+                f"[{v['ci'][0]:.0f}, {v['ci'][1]:.0f}], sign-flip p {v['p_perm']:.2g}, Holm p {adj[task]:.2g}: {word}"
+            )
+        else:
+            lines.append(f"- {ENVS[task]}, evaluation return: pending")
+        if task in spreads:
+            p, lo, hi, n = spreads[task]
+            lines.append(
+                f"- {ENVS[task]}, spread across {n} seeds: IQR ratio PC-PPO / PPO {p:.2f} [{lo:.2f}, {hi:.2f}]"
+            )
+        else:
+            lines.append(f"- {ENVS[task]}, spread across seeds: pending")
     return lines
 
 

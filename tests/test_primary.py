@@ -129,3 +129,6 @@ def test_report_reads_the_complete_blocks_only(tmp_path):
     text = "\n".join(P.cmd_report(out))
     assert "| Hopper-v5 | (b) final_return | 66 | 1 |" in text and "stopped for futility" in text
     assert text.count("**pending**") == 3  # HalfCheetah has no complete block
+    assert (
+        "Hopper-v5, spread across 66 seeds: IQR ratio" in text and "HalfCheetah-v5, evaluation return: pending" in text
+    )
