@@ -672,8 +672,7 @@ def primary_section() -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for task in TASKS:
-        n = len(list((OUT / task / "tuning").glob("*.csv"))) if (OUT / task / "tuning").is_dir() else 0
-        status = f"equal-terms tuning, stage 1: {n} new tuning runs committed in results/primary/{task}/tuning"
+        status = f"equal-terms tuning under way (its runs so far: results/primary/{task}/tuning)"
         for cid, _, _ in CLAIMS:
             lines.append(f"| {words[cid]} | primary | {ENVS[task]} | {seeds[task]} | **pending** | {status} |")
     return [*lines, ""]
