@@ -655,7 +655,7 @@ def task_rows() -> list[dict]:
 
 def primary_section() -> list[str]:
     """The primary family of experiments/PRIMARY.md: six rows, each "pending" until its study has a verdict."""
-    from primary import CLAIMS, ENVS, OUT, TASKS
+    from primary import CLAIMS, ENVS, TASKS
 
     words = {"a": "(a) more stable: smaller largest drawdown", "b": "(b) higher final return (training episodes)"}
     words["c"] = "(c) more exploration: higher final entropy"
