@@ -1,13 +1,13 @@
 """From a :class:`~proxrl.config.TrainConfig` to the learner: network, loss, optimizer and proximity
 constraints, built with :mod:`proxrl.proximity`'s public API like any user's loop would.
 
-:func:`proxrl.formulas.settings.resolve` is the one place where the config's names (``statistic``,
-``distance``, ``anchor``, ``magnitude``) and their parameters become core objects, for this trainer and
-:mod:`proxrl.sb3` alike.
+:func:`constraint_from_config` is the one place where the config's names (``statistic``,
+``distance``, ``anchor``, ``magnitude``) become core objects.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,7 +17,6 @@ import jax.numpy as jnp
 import proxrl.proximity as px
 from proxrl.algos import algorithm
 from proxrl.config import ConfigError, ConstraintConfig, TrainConfig, validate_constraint
-from proxrl.formulas.settings import resolve
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
 from proxrl.updates import StepContext, make_optimizer, make_preconditioner
@@ -32,21 +31,32 @@ __all__ = [
 ]
 
 
-def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str | None = None) -> px.Constraint:
-    """The :class:`proxrl.proximity.Constraint` a :class:`ConstraintConfig` describes: the parts that
-    :func:`proxrl.formulas.settings.resolve` (the one mapping, shared with :mod:`proxrl.sb3`) builds from
-    the registry, k updated once per iteration (``num_iterations`` k-updates)."""
-    return px.constraint(*resolve(c, num_updates=num_iterations).parts, name=name)
-
-
 def anchor_from_config(c: ConstraintConfig) -> px.anchors.Anchor:
-    """The anchor of ``c`` (:func:`constraint_from_config`'s)."""
-    return resolve(c, num_updates=1).anchor
+    """``ema`` / ``previous`` / ``ema_statistic`` with the config's decay."""
+    if c.anchor == "ema":
+        return px.anchors.ema(c.decay)
+    if c.anchor == "previous":
+        return px.anchors.previous()
+    return px.anchors.ema_statistic(c.decay)
 
 
 def magnitude_from_config(c: ConstraintConfig, num_iterations: int) -> px.magnitudes.Magnitude:
-    """The k controller of ``c`` as JAX arrays (:func:`constraint_from_config`'s)."""
-    return px.magnitudes.as_magnitude(resolve(c, num_updates=num_iterations).magnitude)
+    """The k controller of ``c.magnitude``, updated once per iteration by the trainer."""
+    if c.magnitude == "exponential":
+        return px.magnitudes.exponential(c.k, c.k_decay)
+    if c.magnitude == "linear":
+        return px.magnitudes.linear(c.k, c.k_final, num_iterations)
+    if c.magnitude == "adaptive":
+        return px.magnitudes.adaptive(c.k, c.target)
+    return px.magnitudes.constant(c.k)
+
+
+def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str | None = None) -> px.Constraint:
+    """The :class:`proxrl.proximity.Constraint` a :class:`ConstraintConfig` describes."""
+    distance = px.distances.get(c.distance, delta=c.huber_delta) if c.distance == "huber" else c.distance
+    return px.constraint(
+        c.statistic, distance, anchor_from_config(c), magnitude_from_config(c, num_iterations), name=name
+    )
 
 
 def build_constraints(
@@ -62,8 +72,7 @@ def build_constraints(
     for i, c in enumerate(configs):
         prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
         validate_constraint(c, prefix, update)
-        resolved = resolve(c, num_updates=num_iterations, prefix=prefix)
-        stat = resolved.statistic
+        stat = px.statistics.get(c.statistic)
         if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
             raise ConfigError(
                 f"{prefix}.statistic",
@@ -71,9 +80,9 @@ def build_constraints(
                 f"is defined only for Gaussian policies; this policy is {model.kind} "
                 "(use entropy, distribution or value)",
             )
-        if resolved.inactive:
+        if c.k == 0 and (c.magnitude != "linear" or c.k_final == 0):
             continue  # k stays 0 for ever: the constraint is inactive
-        active.append(px.constraint(*resolved.parts))
+        active.append(constraint_from_config(c, num_iterations))
         every.append(c.anchor_every)
     return px.combine(*active), tuple(every)
 
@@ -88,8 +97,11 @@ def build_learner(
     constraints, every = build_constraints(cfg.constraints(), model, cfg.num_iterations, cfg.update)
     epochs, minibatches = cfg.schedule
     settings, loss = cfg.onpolicy, algorithm(cfg.algo).loss
-    schedule = learning_rate_schedule(settings, epochs * minibatches, cfg.num_iterations)
-    tx = make_optimizer(settings, schedule)
+    schedule = learning_rate_schedule(
+        settings.learning_rate, settings.anneal_lr, epochs * minibatches, cfg.num_iterations
+    )
+    optimizer = {"optimizer": settings.optimizer, "eps": settings.adam_eps}
+    tx = make_optimizer(schedule, max_grad_norm=settings.max_grad_norm, **optimizer)
 
     def loss_fn(params: Any, batch: Any) -> Any:
         return loss(model, params, batch, settings)
@@ -103,8 +115,8 @@ def build_learner(
         constraints=constraints,
         anchor_every=every,
         update=cfg.update,
-        exact=cfg.exact,
-        preconditioner=make_preconditioner(settings, schedule),
+        exact=dataclasses.asdict(cfg.exact),
+        preconditioner=make_preconditioner(schedule, **optimizer),
         nonfinite=cfg.nonfinite,
         num_epochs=epochs,
         num_minibatches=minibatches,

@@ -113,7 +113,8 @@ def make_update(ctx: StepContext, gamma: float, gae_lambda: float, num_seeds: in
             dists = [metrics[f"proximity/{c.name}/distance"] for c in cons.constraints]
             cstates = cons.update_magnitude(cstates, dists)  # k moves once per iteration
         metrics["losses/explained_variance"] = explained_variance(batch.values, batch.returns)
-        metrics["charts/learning_rate"] = ctx.schedule(opt_state[2].count - 1)
+        # the schedule's value in this iteration, from the learner's own count (not the optimizer's state)
+        metrics["charts/learning_rate"] = ctx.schedule(learner.iteration * (ctx.num_epochs * ctx.num_minibatches))
         new = Learner(params, opt_state, cstates, key, learner.iteration + 1)
         return new, metrics
 

@@ -330,7 +330,7 @@ def _l2_pull(ctx, k, update):
         constraints=px.combine(con),
         anchor_every=("iteration",),
         update=update,
-        exact=ExactConfig(max_steps=100),
+        exact={"max_steps": 100},  # the keyword settings of px.exact_update
     )
 
 
@@ -393,7 +393,7 @@ def test_exact_step_k_zero_sgd_is_plain_gradient_ascent_eq2(noise):
     # with k = 0, U's maximiser is z = theta_t + rho grad L; the inner loop (step 1.0) reaches it from any start
     lr = 0.05
     model, ctx, learner = build(**_exact(0.0, noise=noise), optimizer="sgd", lr=lr, max_grad_norm=1e6)
-    assert ctx.update == "exact" and ctx.exact.noise == noise
+    assert ctx.update == "exact" and ctx.exact["noise"] == noise
     params = learner.params
     batch = make_batch(model, params)
     new, _, _, metrics = exact_step(ctx, params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1))

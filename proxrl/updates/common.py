@@ -1,9 +1,12 @@
 """What the trainer's fast and exact steps share: the step context, the optimizer, its metric P,
-the non-finite guard and the anchor moves, all through :mod:`proxrl.proximity`'s public API."""
+the non-finite guard and the anchor moves, all through :mod:`proxrl.proximity`'s public API.
+
+The settings come as plain keyword values (the caller reads them from its config once); nothing here
+knows the config's classes."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -12,7 +15,6 @@ import jax.numpy as jnp
 import optax
 
 import proxrl.proximity as px
-from proxrl.config import ExactConfig, OnPolicyConfig
 
 __all__ = [
     "StepContext",
@@ -35,8 +37,9 @@ class StepContext:
     ``loss_fn(params, batch) -> (loss, metrics)`` the algorithm's loss, ``policy_fn(params, obs)``
     the network's :class:`proxrl.proximity.PolicyOutput`, ``constraints`` the proximity constraints
     (empty for the plain algorithm), ``anchor_every[i]`` when constraint i's anchor moves ('step' or
-    'iteration'), ``update`` 'fast' (Algorithm 2) or 'exact' (Algorithm 1, with ``exact`` and
-    ``preconditioner``).
+    'iteration'), ``update`` 'fast' (Algorithm 2) or 'exact' (Algorithm 1, with ``preconditioner`` and
+    ``exact``, the keyword settings of :func:`proxrl.proximity.exact_update`'s inner loop: ``noise``,
+    ``max_steps``, ``tol``, ``step_size``, ``fallback_steps``; its defaults where left out).
     """
 
     model: Any
@@ -47,7 +50,7 @@ class StepContext:
     constraints: px.ConstraintSet = field(default_factory=lambda: px.ConstraintSet(()))
     anchor_every: tuple[str, ...] = ()
     update: str = "fast"
-    exact: ExactConfig = field(default_factory=ExactConfig)
+    exact: Mapping[str, Any] = field(default_factory=dict)
     preconditioner: px.exact.Preconditioner | None = None
     nonfinite: str = "stop"
     num_epochs: int = 1
@@ -76,34 +79,40 @@ def advance_anchors(
     )
 
 
-def learning_rate_schedule(cfg: OnPolicyConfig, steps_per_iteration: int, num_iterations: int) -> optax.Schedule:
-    """lr_i = lr_0 * (1 - i / num_iterations) for every step of iteration i (baselines' annealing)."""
-    if not cfg.anneal_lr:
-        return optax.constant_schedule(cfg.learning_rate)
+def learning_rate_schedule(
+    learning_rate: float, anneal: bool, steps_per_iteration: int, num_iterations: int
+) -> optax.Schedule:
+    """lr_i = lr_0 * (1 - i / num_iterations) for every step of iteration i (baselines' annealing), or
+    the constant ``learning_rate`` without ``anneal``."""
+    if not anneal:
+        return optax.constant_schedule(learning_rate)
 
     def schedule(count: jax.Array) -> jax.Array:
         it = count // steps_per_iteration
-        return cfg.learning_rate * (1.0 - it.astype(jnp.float32) / num_iterations)
+        return learning_rate * (1.0 - it.astype(jnp.float32) / num_iterations)
 
     return schedule
 
 
-def make_optimizer(cfg: OnPolicyConfig, schedule: optax.Schedule) -> optax.GradientTransformation:
-    """clip_by_global_norm -> Adam (or RMSprop, or identity for SGD) -> step size from ``schedule``."""
-    if cfg.optimizer == "adam":
-        scale = optax.scale_by_adam(b2=ADAM_B2, eps=cfg.adam_eps)
-    elif cfg.optimizer == "rmsprop":
-        scale = optax.scale_by_rms(decay=RMS_DECAY, eps=cfg.adam_eps, eps_in_sqrt=False)
+def make_optimizer(
+    schedule: optax.Schedule, *, optimizer: str, max_grad_norm: float, eps: float
+) -> optax.GradientTransformation:
+    """clip_by_global_norm -> Adam (or RMSprop, or identity for SGD; ``eps`` their epsilon) -> step size
+    from ``schedule``."""
+    if optimizer == "adam":
+        scale = optax.scale_by_adam(b2=ADAM_B2, eps=eps)
+    elif optimizer == "rmsprop":
+        scale = optax.scale_by_rms(decay=RMS_DECAY, eps=eps, eps_in_sqrt=False)
     else:
         scale = optax.identity()
-    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), scale, optax.scale_by_learning_rate(schedule))
+    return optax.chain(optax.clip_by_global_norm(max_grad_norm), scale, optax.scale_by_learning_rate(schedule))
 
 
-def make_preconditioner(cfg: OnPolicyConfig, schedule: optax.Schedule) -> px.exact.Preconditioner:
+def make_preconditioner(schedule: optax.Schedule, *, optimizer: str, eps: float) -> px.exact.Preconditioner:
     """The optimizer's own diagonal P for the exact update (Delta = -P * g for SGD):
     lr, lr / (sqrt(v) + eps) for RMSprop, lr / (sqrt(v_hat) + eps) for Adam."""
-    if cfg.optimizer == "adam":
-        return px.adam_preconditioner(schedule, b2=ADAM_B2, eps=cfg.adam_eps)
-    if cfg.optimizer == "rmsprop":
-        return px.rms_preconditioner(schedule, eps=cfg.adam_eps)
+    if optimizer == "adam":
+        return px.adam_preconditioner(schedule, b2=ADAM_B2, eps=eps)
+    if optimizer == "rmsprop":
+        return px.rms_preconditioner(schedule, eps=eps)
     return px.sgd_preconditioner(schedule)

@@ -23,7 +23,6 @@ def exact_step(
     ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
 ) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
     """theta_{t+1} = the proximal step of Algorithm 1 from theta_t + noise; then move the per-step anchors."""
-    e = ctx.exact
     (loss, metrics), grads = jax.value_and_grad(ctx.loss_fn, has_aux=True)(params, batch)
 
     def penalty_fn(theta: Any) -> jax.Array:
@@ -36,12 +35,8 @@ def exact_step(
         params,
         penalty_fn,
         key,
-        noise=e.noise,
-        step_size=e.step_size,
-        tol=e.tol,
-        max_steps=e.max_steps,
-        fallback_steps=e.fallback_steps,
         preconditioner=ctx.preconditioner,
+        **ctx.exact,
     )
     penalty, auxes = ctx.constraints.penalty(cstates, params, ctx.policy_fn, batch.obs)
     total = loss + penalty
