@@ -1,8 +1,9 @@
 """From a :class:`~proxrl.config.TrainConfig` to the learner: network, loss, optimizer and proximity
 constraints, built with :mod:`proxrl.proximity`'s public API like any user's loop would.
 
-:func:`constraint_from_config` is the one place where the config's names (``statistic``,
-``distance``, ``anchor``, ``magnitude``) become core objects.
+:func:`proxrl.formulas.settings.resolve` is the one place where the config's names (``statistic``,
+``distance``, ``anchor``, ``magnitude``) and their parameters become core objects, for this trainer and
+:mod:`proxrl.sb3` alike.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import jax.numpy as jnp
 import proxrl.proximity as px
 from proxrl.algos import algorithm
 from proxrl.config import ConfigError, ConstraintConfig, TrainConfig, validate_constraint
+from proxrl.formulas.settings import resolve
 from proxrl.nets import ActorCritic
 from proxrl.onpolicy import Learner
 from proxrl.updates import StepContext, make_optimizer, make_preconditioner
@@ -31,32 +33,21 @@ __all__ = [
 ]
 
 
+def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str | None = None) -> px.Constraint:
+    """The :class:`proxrl.proximity.Constraint` a :class:`ConstraintConfig` describes: the parts that
+    :func:`proxrl.formulas.settings.resolve` (the one mapping, shared with :mod:`proxrl.sb3`) builds from
+    the registry, k updated once per iteration (``num_iterations`` k-updates)."""
+    return px.constraint(*resolve(c, num_updates=num_iterations).parts, name=name)
+
+
 def anchor_from_config(c: ConstraintConfig) -> px.anchors.Anchor:
-    """``ema`` / ``previous`` / ``ema_statistic`` with the config's decay."""
-    if c.anchor == "ema":
-        return px.anchors.ema(c.decay)
-    if c.anchor == "previous":
-        return px.anchors.previous()
-    return px.anchors.ema_statistic(c.decay)
+    """The anchor of ``c`` (:func:`constraint_from_config`'s)."""
+    return resolve(c, num_updates=1).anchor
 
 
 def magnitude_from_config(c: ConstraintConfig, num_iterations: int) -> px.magnitudes.Magnitude:
-    """The k controller of ``c.magnitude``, updated once per iteration by the trainer."""
-    if c.magnitude == "exponential":
-        return px.magnitudes.exponential(c.k, c.k_decay)
-    if c.magnitude == "linear":
-        return px.magnitudes.linear(c.k, c.k_final, num_iterations)
-    if c.magnitude == "adaptive":
-        return px.magnitudes.adaptive(c.k, c.target)
-    return px.magnitudes.constant(c.k)
-
-
-def constraint_from_config(c: ConstraintConfig, num_iterations: int, name: str | None = None) -> px.Constraint:
-    """The :class:`proxrl.proximity.Constraint` a :class:`ConstraintConfig` describes."""
-    distance = px.distances.get(c.distance, delta=c.huber_delta) if c.distance == "huber" else c.distance
-    return px.constraint(
-        c.statistic, distance, anchor_from_config(c), magnitude_from_config(c, num_iterations), name=name
-    )
+    """The k controller of ``c`` as JAX arrays (:func:`constraint_from_config`'s)."""
+    return px.magnitudes.as_magnitude(resolve(c, num_updates=num_iterations).magnitude)
 
 
 def build_constraints(
@@ -72,7 +63,8 @@ def build_constraints(
     for i, c in enumerate(configs):
         prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
         validate_constraint(c, prefix, update)
-        stat = px.statistics.get(c.statistic)
+        resolved = resolve(c, num_updates=num_iterations, prefix=prefix)
+        stat = resolved.statistic
         if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
             raise ConfigError(
                 f"{prefix}.statistic",
@@ -80,9 +72,9 @@ def build_constraints(
                 f"is defined only for Gaussian policies; this policy is {model.kind} "
                 "(use entropy, distribution or value)",
             )
-        if c.k == 0 and (c.magnitude != "linear" or c.k_final == 0):
+        if resolved.inactive:
             continue  # k stays 0 for ever: the constraint is inactive
-        active.append(constraint_from_config(c, num_iterations))
+        active.append(px.constraint(*resolved.parts))
         every.append(c.anchor_every)
     return px.combine(*active), tuple(every)
 
