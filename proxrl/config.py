@@ -147,12 +147,19 @@ class A2CConfig(OnPolicyConfig):
 
 
 SETTINGS: dict[str, type[OnPolicyConfig]] = {"ppo": PPOConfig, "a2c": A2CConfig}
-"""The algorithms proxrl trains and the class of their settings, which :class:`TrainConfig` holds in the
-field of the algorithm's name (``--ppo.*``, ``--a2c.*``). ``pc-<name>`` is the algorithm with the
-proximity constraint(s); its loss is registered in :mod:`proxrl.algos`. Adding an algorithm: its loss
-(``proxrl/algos/<name>.py`` and one line in ``proxrl.algos.ALGORITHMS``), its settings class here, an
-entry in this table, a field of :class:`TrainConfig` and the two names in ``TrainConfig.algo``."""
-ALGOS = tuple(n for base in SETTINGS for n in (base, f"pc-{base}"))
+"""The algorithms whose settings have a section of their own in :class:`TrainConfig` (``--ppo.*``,
+``--a2c.*``, the keys of ``config.json``). The algorithms themselves are ``registry("algorithm")``
+entries (:mod:`proxrl.algos`); one without a section here reads its settings from
+``TrainConfig.algo_params``, so adding an algorithm touches no file of the config."""
+
+
+def algorithm_names() -> list[str]:
+    """Every ``algo`` name: each registered algorithm and each one with a settings section, and its
+    ``pc-`` form (the algorithm with the proximity constraint(s))."""
+    from proxrl.registry import registry
+
+    bases = list(SETTINGS) + [n for n in registry("algorithm") if n not in SETTINGS]
+    return [n for base in bases for n in (base, f"pc-{base}")]
 
 
 def base_algorithm(algo: str) -> str:
@@ -236,9 +243,13 @@ class TrainConfig:
     imports: Imports = ()
     """Python modules imported before the config is validated (they register envs, statistics or
     distances); saved with the run, so resume, eval and proxrl.load import them too."""
-    algo: Literal["ppo", "pc-ppo", "a2c", "pc-a2c"] = "pc-ppo"
-    """ppo / a2c: the plain algorithm; pc-ppo / pc-a2c: with the proximity constraint(s) below. PPO reads
-    --ppo.*, A2C (one full-batch step per rollout) --a2c.*."""
+    algo: str = "pc-ppo"
+    """ppo / a2c (or a registered algorithm, proxrl.algos): the plain algorithm; pc-ppo / pc-a2c: with the
+    proximity constraint(s) below. PPO reads --ppo.*, A2C (one full-batch step per rollout) --a2c.*, an
+    algorithm without a section of its own --algo-params."""
+    algo_params: EnvKwargs = field(default_factory=dict)
+    """Settings of a registered algorithm that has no section of its own here (a plugin's: KEY=VALUE
+    pairs, parsed by its registry entry); empty for ppo and a2c, which read --ppo.* and --a2c.*."""
     seed: int = 0
     """Random seed (network init, sampling, env resets), in [0, 2**31)."""
     num_seeds: int = 1
@@ -312,8 +323,14 @@ class TrainConfig:
 
     @property
     def onpolicy(self) -> OnPolicyConfig:
-        """The hyperparameters of ``algo``: the field of its name (``ppo`` for PPO and PC-PPO, ...)."""
-        return getattr(self, base_algorithm(self.algo))
+        """The hyperparameters of ``algo``: the field of its name (``ppo`` for PPO and PC-PPO, ...), or
+        ``algo_params`` parsed by the algorithm's registry entry for one without a field."""
+        name = base_algorithm(self.algo)
+        if name in SETTINGS:
+            return getattr(self, name)
+        from proxrl.registry import registry
+
+        return registry("algorithm").lookup(name, "algo").parse(self.algo_params, where="algo_params")
 
     @property
     def batch_size(self) -> int:
@@ -474,7 +491,7 @@ def validate(cfg: TrainConfig) -> None:
     check_numbers(cfg, floats=False)  # types and int sizes first; a float's own range (below) says most
     if not isinstance(cfg.env_kwargs, dict) or not all(isinstance(k, str) for k in cfg.env_kwargs):
         raise ConfigError("env_kwargs", cfg.env_kwargs, "must be a dict of keyword arguments (str keys)")
-    _choice("algo", cfg.algo, ALGOS)
+    _choice("algo", cfg.algo, algorithm_names())
     backend = env_backend(cfg.env_backend)
     _positive("device_iterations", cfg.device_iterations, integer=True)
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or not 0 <= cfg.seed < 2**31:
@@ -545,7 +562,11 @@ def check_int32_counts(cfg: TrainConfig) -> None:
 
 
 def _get(cfg: Any, path: str) -> Any:
-    """The value of a dotted field path (``"ppo.learning_rate"``) of a config."""
+    """The value of a dotted field path (``"ppo.learning_rate"``) of a config (``"x.num_steps"`` of an
+    algorithm x without a section: of its settings)."""
+    head, _, rest = path.partition(".")
+    if rest and isinstance(cfg, TrainConfig) and not hasattr(cfg, head) and head == base_algorithm(cfg.algo):
+        return _get(cfg.onpolicy, rest)
     return functools.reduce(getattr, path.split("."), cfg)
 
 
@@ -636,6 +657,10 @@ def _check_exact(e: ExactConfig) -> None:
 def _check_algorithm_settings(cfg: TrainConfig) -> None:
     """The active algorithm's hyperparameters (``ppo.*`` or ``a2c.*``), and none set for another one."""
     name = base_algorithm(cfg.algo)
+    if not isinstance(cfg.algo_params, dict):
+        raise ConfigError("algo_params", cfg.algo_params, "must be a dict of the algorithm's settings")
+    if cfg.algo_params and name in SETTINGS:
+        raise ConfigError("algo_params", cfg.algo_params, f"algo {cfg.algo!r} reads {name}.* (--{name}.*)")
     p = cfg.onpolicy
     for other, cls in SETTINGS.items():
         unused, default = getattr(cfg, other), cls()

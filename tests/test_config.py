@@ -134,18 +134,21 @@ def test_moved_cli_flags_are_named():
 
 
 def test_the_algorithm_table_is_the_one_list():
-    """Every algorithm has a loss, a settings field of its class, and both names in TrainConfig.algo."""
+    """Every algorithm is a registry entry with a loss and its settings class; those with a section of the
+    config hold it in the field of their name, and both names are algo choices."""
     import typing
 
-    from proxrl.algos import ALGORITHMS
-    from proxrl.config import ALGOS, SETTINGS
+    from proxrl.algos import algorithm
+    from proxrl.config import SETTINGS, algorithm_names
+    from proxrl.registry import registry
 
-    assert set(SETTINGS) == set(ALGORITHMS) == {"ppo", "a2c"}
+    assert set(SETTINGS) == {"ppo", "a2c"} <= set(registry("algorithm"))
     hints = typing.get_type_hints(TrainConfig)
     for name, cls in SETTINGS.items():
-        assert hints[name] is cls
+        assert hints[name] is cls and registry("algorithm")[name].params is cls
+        assert algorithm(f"pc-{name}").settings is cls and callable(algorithm(name).loss)
         assert isinstance(getattr(TrainConfig(), name), cls)
         assert TrainConfig(algo=f"pc-{name}").onpolicy is not None
-    assert set(typing.get_args(hints["algo"])) == set(ALGOS) == {"ppo", "pc-ppo", "a2c", "pc-a2c"}
+    assert {"ppo", "pc-ppo", "a2c", "pc-a2c"} <= set(algorithm_names())
     assert TrainConfig(algo="a2c").schedule == (1, 1) and TrainConfig(algo="ppo").schedule == (10, 32)
     assert {f.name for f in dataclasses.fields(TrainConfig)} >= set(SETTINGS)

@@ -1,33 +1,22 @@
-"""Algorithms as a loss; the on-policy loop (:mod:`proxrl.onpolicy`) is shared.
+"""Algorithms as a loss, each one a ``registry("algorithm")`` entry; the on-policy loop
+(:mod:`proxrl.onpolicy`) is shared.
 
-``loss(model, params, batch, cfg) -> (loss, metrics)`` with ``cfg`` the algorithm's settings
-(:data:`proxrl.config.SETTINGS`). ``pc-<name>`` is the algorithm with the proximity constraint(s),
-added by the update (:mod:`proxrl.updates`) through :mod:`proxrl.proximity`.
+``loss(model, params, batch, settings) -> (loss, metrics)`` with ``settings`` the algorithm's settings
+class (:class:`proxrl.config.OnPolicyConfig` or a subclass). ``pc-<name>`` is the algorithm with the
+proximity constraint(s), added by the update (:mod:`proxrl.updates`) through :mod:`proxrl.proximity`.
+Adding an algorithm: its file (loss, settings, :func:`register_algorithm`) and its line below; a
+plugin module registers one the same way and is loaded with ``--import``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+from proxrl.algos import a2c, ppo  # noqa: F401  (the built-in algorithms: each module registers its own)
+from proxrl.algos.base import Algorithm, register_algorithm
+from proxrl.registry import registry
 
-from proxrl.algos.a2c import a2c_loss
-from proxrl.algos.ppo import ppo_loss
-from proxrl.config import base_algorithm
-
-__all__ = ["Algorithm", "ALGORITHMS", "algorithm"]
-
-
-@dataclass(frozen=True)
-class Algorithm:
-    """An on-policy algorithm: its name and its loss."""
-
-    name: str
-    loss: Callable
-
-
-ALGORITHMS = {"ppo": Algorithm("ppo", ppo_loss), "a2c": Algorithm("a2c", a2c_loss)}
+__all__ = ["Algorithm", "algorithm", "register_algorithm"]
 
 
 def algorithm(algo: str) -> Algorithm:
-    """The base algorithm of ``algo`` ('pc-ppo' -> PPO)."""
-    return ALGORITHMS[base_algorithm(algo)]
+    """The registered algorithm of ``algo`` ('pc-ppo' -> PPO)."""
+    return registry("algorithm").lookup(algo.removeprefix("pc-"), "algo").build()

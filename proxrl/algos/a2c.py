@@ -7,9 +7,10 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from proxrl.algos.base import register_algorithm
 from proxrl.algos.ppo import value_loss
 from proxrl.batch import Batch
-from proxrl.config import OnPolicyConfig
+from proxrl.config import A2CConfig, OnPolicyConfig
 
 __all__ = ["a2c_loss"]
 
@@ -39,3 +40,6 @@ def a2c_loss(model: Any, params: Any, batch: Batch, cfg: OnPolicyConfig) -> tupl
     if model.kind == "gaussian":
         metrics["charts/log_std"] = jnp.mean(dist[1])
     return pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * entropy, metrics
+
+
+register_algorithm("a2c", A2CConfig, a2c_loss, "A2C: one full-batch advantage actor-critic step per rollout")

@@ -7,6 +7,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from proxrl.algos.base import register_algorithm
 from proxrl.batch import Batch
 from proxrl.config import PPOConfig
 
@@ -51,3 +52,6 @@ def ppo_loss(model: Any, params: Any, batch: Batch, cfg: PPOConfig) -> tuple[jax
     if model.kind == "gaussian":
         metrics["charts/log_std"] = jnp.mean(dist[1])
     return loss, metrics
+
+
+register_algorithm("ppo", PPOConfig, ppo_loss, "PPO (clipped surrogate, clipped value loss), as openai/baselines ppo2")
