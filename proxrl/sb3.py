@@ -290,6 +290,7 @@ class PCPPO(PPO):
         clip_vf = None if self.clip_range_vf is None else float(self.clip_range_vf(progress))
         means, last_epoch_kl = _Mean(), _Mean()
         constraints = self.proximity
+        distance_sums, n_steps = [0.0] * len(constraints.constraints), 0
         stop = False
         for _epoch in range(self.n_epochs):
             last_epoch_kl = _Mean()
@@ -323,10 +324,13 @@ class PCPPO(PPO):
                     means.add(name, value)
                 for name, value in constraints.metrics(aux).items():
                     means.add(name, value.item())
+                for i, a in enumerate(aux):  # k's update reads the penalty's typed aux, not a metric's name
+                    distance_sums[i] += float(a.distance.detach())
+                n_steps += 1
             self._n_updates += 1
             if stop:
                 break
-        distances = [means.get(f"proximity/{c.name}/distance") for c in constraints.constraints]
+        distances = [d / n_steps if n_steps else float("nan") for d in distance_sums]
         if all(np.isfinite(d) for d in distances):
             self.proximity_states.state = constraints.update_magnitude(self.proximity_states.state, distances)
 

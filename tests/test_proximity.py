@@ -438,8 +438,10 @@ def test_advance_magnitudes_updates_each_constraint_with_its_schedule():
         (ConstraintConfig(decay=-0.01), "proximity.decay", r"\[0.0, 1.0\)"),
         (ConstraintConfig(decay=float("nan")), "proximity.decay", r"\[0.0, 1.0\)"),
         (ConstraintConfig(distance="hubr"), "proximity.distance", "did you mean 'huber'"),
-        (ConstraintConfig(anchor="average"), "proximity.anchor", "must be one of"),
-        (ConstraintConfig(magnitude="cosine"), "proximity.magnitude", "must be one of"),
+        (ConstraintConfig(anchor="average"), "proximity.anchor", "must be a registered anchor"),
+        (ConstraintConfig(magnitude="cosine"), "proximity.magnitude", "must be a registered magnitude"),
+        (ConstraintConfig(anchor_params={"rate": 1}), "proximity.anchor_params.rate", "its parameters: decay"),
+        (ConstraintConfig(distance="huber", distance_params={"delta": -1.0}), "proximity.distance", "must be > 0"),
     ],
 )
 def test_nonsense_combinations_are_refused_naming_the_field(cfg, field, fragment):
