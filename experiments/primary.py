@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import sys
 from pathlib import Path
 
@@ -406,6 +407,14 @@ def looks_taken(task: str, out: Path | None = None) -> int:
     return k
 
 
+@functools.lru_cache(maxsize=256)
+def obf_bounds(level: float, looks: int) -> tuple[float, ...]:
+    """experiments/power.py's O'Brien-Fleming thresholds, cached (each is a few hundred normal integrals)."""
+    from power import obf_bounds as bounds
+
+    return tuple(bounds(level, looks))
+
+
 def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict[tuple[str, str], float]) -> dict:
     """The group-sequential graphical Holm of PRIMARY.md over the six claims.
 
@@ -416,8 +425,6 @@ def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict
     level goes, in equal shares, to the claims still open, and the search repeats until nothing changes. An open
     claim whose mean difference is not on the paper's side at an interim look is stopped for futility
     (non-binding). At the last look, an open claim is equivalent if TOST < 0.05 / 6 against its margin."""
-    from power import obf_bounds
-
     from proxrl.analysis import tost, verdict
 
     direction = {cid: d for cid, _, d in CLAIMS}

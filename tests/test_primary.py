@@ -99,10 +99,10 @@ def test_family_decisions_look_order_futility_recycling_and_equivalence():
     import experiments.primary as P
 
     rng = np.random.default_rng(1)
-    n = [20, 40, 60]
-    big = rng.normal(3.0, 1.0, 60)  # far above 0: passes at look 2 (look 1's threshold is out of reach)
-    wrong = rng.normal(-1.0, 1.0, 60)  # below 0 on a claim whose paper side is above: futile at look 1
-    null = np.tile([0.3, -0.28], 30)  # mean +0.01 at every look: never futile, never significant, within ±1
+    n = [6, 12, 16]  # exact sign-flip tests (n <= 16): quick
+    big = rng.normal(3.0, 1.0, 16)  # far above 0: passes at look 2 (look 1's threshold is out of reach)
+    wrong = rng.normal(-1.0, 1.0, 16)  # below 0 on a claim whose paper side is above: futile at look 1
+    null = np.tile([0.3, -0.28], 8)  # mean +0.01 at every look: never futile, never significant, within ±1
     diffs = {
         ("hopper", "b"): [big[:k] for k in n],
         ("hopper", "c"): [wrong[:k] for k in n],
