@@ -245,3 +245,24 @@ def test_plugin_from_proxrl_train_round_trips_config_resume_and_sweep(plugin, tm
     units = sweep_units(spec, tmp_path / "sweep")
     assert sorted(u.config.proximity.anchor_params["rate"] for u, _ in units) == [0.25, 0.75]
     assert {u.config.proximity.magnitude for u, _ in units} == {"grow"}
+
+
+def test_the_old_flat_fields_and_the_params_dicts_are_one_rule():
+    """Old config.json files and flags (--proximity.decay, --proximity.huber-delta, --proximity.k-final ...)
+    resolve as before; a *_params entry names the same parameter and wins."""
+    from proxrl.config import from_dict
+
+    old = {"algo": "pc-ppo", "proximity": {"distance": "huber", "huber_delta": 2.0, "decay": 0.9, "k": 0.3}}
+    c = from_dict(old).proximity
+    assert (c.anchor_params, c.distance_params, c.magnitude_params) == ({}, {}, {})
+    r = resolve(c, num_updates=4)
+    assert (r.params["distance"].delta, r.params["anchor"].decay, r.params["magnitude"].k) == (2.0, 0.9, 0.3)
+    assert r.distance.keywords == {"delta": 2.0}  # the function the trainer always used: huber with delta bound
+    same = resolve(ConstraintConfig(distance="huber", distance_params={"delta": 2.0}, decay=0.9, k=0.3))
+    assert same.params == r.params
+    lin = resolve(ConstraintConfig(magnitude="linear", k=0.0, k_final=0.2), num_updates=4)
+    assert not lin.inactive and resolve(ConstraintConfig(k=0.0)).inactive
+    assert resolve(ConstraintConfig(anchor="previous")).follows_params
+    assert resolve(ConstraintConfig(decay=0.0)).follows_params and not resolve(ConstraintConfig()).follows_params
+    with pytest.raises(ConfigError, match="num_updates"):
+        resolve(ConstraintConfig(magnitude="linear"))  # the run's length is context, not a setting
