@@ -158,22 +158,58 @@ def stage1_value(task: str, method: str, lr: float, ls: float, seed: int) -> flo
     return final_return(m["global_step"], m["episodic_return"], WINDOW)
 
 
+def rest_specs(spec: Path, method: str, dest: Path, where: Path) -> list[Path]:
+    """For a sweep that has no folder on this machine but some of whose runs are committed in ``dest``: specs of
+    the runs still missing, one per set of missing seeds (``[[configs]]``, no grid), written under ``where``."""
+    from tuning import _toml_line
+
+    from proxrl.experiments.sweep import configurations, load_spec
+
+    s = load_spec(spec)
+    groups: dict[tuple[int, ...], list[dict]] = {}
+    for ov in configurations(s):
+        stem = _stem(method, {k: v for k, v in ov.items() if k != "algo"})
+        seeds = tuple(x for x in s["seeds"] if not (dest / f"{stem}_seed{x}.csv").exists())
+        if seeds:
+            groups.setdefault(seeds, []).append(ov)
+    where.mkdir(parents=True, exist_ok=True)
+    out = []
+    for i, (seeds, ovs) in enumerate(sorted(groups.items())):
+        lines = [f'name = "{s["name"]}-rest{i}"', f"seeds = {list(seeds)}", "", "[base]"]
+        lines += [_toml_line(k, v) for k, v in s.get("base", {}).items()]
+        for ov in ovs:
+            lines += ["", "[[configs]]", *[_toml_line(k, v) for k, v in ov.items()]]
+        path = where / f"{spec.stem}-rest{i}.toml"
+        path.write_text("\n".join(lines) + "\n")
+        out.append(path)
+    return out
+
+
 def cmd_run(task: str, stage: int, workers: int) -> list[str]:
-    """Run (or finish) the stage's tuning sweeps and copy every finished run to results/primary/<task>/tuning."""
+    """Run (or finish) the stage's tuning sweeps and copy every finished run to results/primary/<task>/tuning.
+
+    A sweep whose folder is on this machine resumes there. One with no folder here but with runs committed in
+    results/primary/<task>/tuning (a fresh machine) runs only the missing ones (:func:`rest_specs`)."""
     from tuning import _sweep_dir, collect, collected
 
     from proxrl.experiments.sweep import run_sweep
 
     specs = list(SPEC1[task].items()) if stage == 1 else [("", stage2_spec(task))]
     missing = []
+    dest = OUT / task / "tuning"
     for method, spec in specs:
         if not spec.exists():
             raise SystemExit(f"{spec} does not exist: run `experiments/primary.py select --task {task} --stage 1`")
-        if method and collected(spec, method, OUT / task / "tuning"):
+        if method and collected(spec, method, dest):
             print(f"{spec.name}: every run is in results/primary/{task}/tuning already", flush=True)
             continue
+        if method and not (_sweep_dir(spec) / "sweep.json").exists() and any(dest.glob("*.csv")):
+            for rest in rest_specs(spec, method, dest, ROOT / "runs" / "primary-specs"):
+                sweep = run_sweep(rest, _sweep_dir(rest), workers)
+                missing += collect(sweep, dest, method)
+            continue
         sweep = run_sweep(spec, _sweep_dir(spec), workers)
-        missing += collect(sweep, OUT / task / "tuning", method or None)
+        missing += collect(sweep, dest, method)
     print(f"{len(missing)} run(s) not finished" + (": " + ", ".join(missing) if missing else ""))
     return missing
 

@@ -132,3 +132,29 @@ def test_report_reads_the_complete_blocks_only(tmp_path):
     assert (
         "Hopper-v5, spread across 66 seeds: IQR ratio" in text and "HalfCheetah-v5, evaluation return: pending" in text
     )
+
+
+def test_rest_specs_list_exactly_the_runs_not_committed(tmp_path):
+    import experiments.primary as P
+    from proxrl.experiments.sweep import configurations, load_spec
+
+    spec = P.SPEC1["hopper"]["ppo"]
+    dest = tmp_path / "tuning"
+    dest.mkdir()
+    cells = configurations(load_spec(spec))
+    done = {
+        (P.stage1_stem("ppo", c["ppo.learning_rate"], c["policy.log_std_init"]), s) for c in cells[:2] for s in (5, 6)
+    }
+    done.add((P.stage1_stem("ppo", cells[2]["ppo.learning_rate"], cells[2]["policy.log_std_init"]), 9))
+    for stem, s in done:
+        (dest / f"{stem}_seed{s}.csv").write_text("global_step\n")
+    want = {
+        (P.stage1_stem("ppo", c["ppo.learning_rate"], c["policy.log_std_init"]), s) for c in cells for s in range(5, 10)
+    }
+    got = set()
+    for rest in P.rest_specs(spec, "ppo", dest, tmp_path / "specs"):
+        r = load_spec(rest)
+        assert r["base"]["algo"] == "ppo" and r["base"]["env"] == "Hopper-v5"
+        for c in configurations(r):
+            got |= {(P.stage1_stem("ppo", c["ppo.learning_rate"], c["policy.log_std_init"]), s) for s in r["seeds"]}
+    assert got == want - done and len(got) == 35 - 5
