@@ -124,16 +124,18 @@ class PlotArgs:
     """Draw mean-over-seeds curves with 95% bootstrap bands for any set of runs."""
 
     run_dirs: Annotated[tuple[str, ...], tyro.conf.Positional]
-    """Run directories (or metrics CSVs); names ending in _seedN are grouped, and a folder of seeds written by
-    --num-seeds (runs/g with runs/g/seed0, runs/g/seed1, ...) is one group."""
+    """Run directories (or metrics CSVs); names ending in _seedN are grouped, so are the seeds of proxrl's own
+    names (runs/ppo-CartPole-v1-s0-TIME, runs/ppo-CartPole-v1-s1-TIME: the curve ppo-CartPole-v1), and a
+    folder of seeds written by --num-seeds (runs/g with runs/g/seed0, runs/g/seed1, ...) is one group."""
     out: str = "plot.png"
-    """Output PNG."""
+    """Output image: .png, .pdf, .svg or another format matplotlib writes (a name without one gets .png; the
+    command prints the file it wrote)."""
     column: str = "episodic_return"
     """metrics.csv column to plot (e.g. entropy, log_std)."""
     per_seed: bool = False
     """Also draw each run as a thin line."""
     bins: int = 100
-    """Number of step bins of the curves (fewer when the runs have fewer iterations)."""
+    """Number of step bins of the curves, 1 to 10,000 (fewer when the runs have fewer iterations)."""
 
 
 @dataclass
@@ -145,7 +147,8 @@ class SweepArgs:
     out: str | None = None
     """Sweep folder (default runs/sweeps/<spec name>)."""
     workers: int = 2
-    """Trials in parallel with the local backend."""
+    """Trials in parallel with the local backend (1 to 1,024). Ctrl-C (or SIGTERM) launches no more trials and
+    lets the running ones checkpoint; rerun the same command to resume."""
     backend: Literal["local", "ray"] = "local"
     """local: processes on this machine; ray: Ray Tune (pip install 'proxrl[ray]')."""
     ray_address: str | None = None
