@@ -190,7 +190,7 @@ def _with(obj: typing.Any, path: str, value: typing.Any) -> typing.Any:
         (["--ppo.learning-rate", "1e39"], "ppo.learning_rate", "float32"),
         (["--env", "nomodule:Foo-v0"], "env", "'nomodule', which could not be imported"),
         (["--env", "Pendulum-v9"], "env", "did you mean 'Pendulum-v1'"),
-        (["--algo", "ppo", "--proximity.statistic", "bogus"], "proximity.statistic", "must be one of"),
+        (["--algo", "ppo", "--proximity.statistic", "bogus"], "proximity.statistic", "must be a registered statistic"),
         (["--algo", "ppo", "--proximity.k", "-1"], "proximity.k", "must be in"),
         (["--eval-episodes", "0"], "eval_episodes", "must be an integer in [1,"),
     ],
