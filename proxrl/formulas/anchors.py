@@ -150,8 +150,9 @@ def ema_statistic(decay: float) -> Anchor:
 
         def debias(m: Any, c: Any) -> Any:
             dtype = m.dtype if xp.is_floating(m) else xp.float32
-            scale = 1.0 - xp.asarray(decay, dtype) ** xp.astype(state.count, dtype)
-            return xp.where(state.count > 0, m / xp.where(state.count > 0, scale, 1.0), c)
+            count = xp.like(state.count, m)  # on the statistic's device (PyTorch)
+            scale = 1.0 - xp.like(xp.asarray(decay, dtype), m) ** xp.astype(count, dtype)
+            return xp.where(count > 0, m / xp.where(count > 0, scale, 1.0), c)
 
         return xp.tree_map(xp.stop_gradient, xp.tree_map(debias, state.mean, current))
 
