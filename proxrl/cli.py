@@ -3,6 +3,7 @@ documented in --help). Errors are one line on stderr (exit status 2), never a tr
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import math
@@ -181,6 +182,8 @@ MAX_BINS = 10_000
 def _int_in(name: str, value: Any, least: int, most: int) -> None:
     """ConfigError naming ``name`` unless ``value`` is an integer in [least, most]."""
     if isinstance(value, bool) or not isinstance(value, int) or not least <= value <= most:
+        if least == 1:
+            raise ConfigError(name, value, f"must be a positive integer (at most {most:,})")
         raise ConfigError(name, value, f"must be an integer in [{least:,}, {most:,}]")
 
 
@@ -218,15 +221,15 @@ def _sweep(args: SweepArgs) -> int:
             "ray_address", args.ray_address, "applies to --backend ray only: add --backend ray, or drop --ray-address"
         )
     import_modules(args.imports, "import")
-    spec = load_spec(args.spec)
-    out = args.out if args.out is not None else f"runs/sweeps/{spec.get('name', Path(args.spec).stem)}"
-    _output_folder("out", out, "the sweep's folder")
-    sweep_units(spec, Path(out))  # every trial's config validated before anything is written
     if args.backend == "ray":
         try:
             import ray.tune  # noqa: F401
         except ImportError as e:
             raise ConfigError("backend", "ray", f"needs Ray Tune: pip install 'proxrl[ray]' ({e})") from None
+    spec = load_spec(args.spec)
+    out = args.out if args.out is not None else f"runs/sweeps/{spec.get('name', Path(args.spec).stem)}"
+    _output_folder("out", out, "the sweep's folder")
+    sweep_units(spec, Path(out))  # every trial's config validated before anything is written
     run_sweep(args.spec, out, args.workers, args.backend, args.ray_address)
     _decided(0)
     print(f"sweep done: {out} (proxrl summarize {out})")
@@ -634,7 +637,30 @@ def main(argv: list[str] | None = None) -> int:
     operating system about the user's files, printed as one line on stderr; with ``--debug`` or
     ``PROXRL_DEBUG=1`` it is raised with its traceback instead). A SIGINT or SIGTERM that the command does
     not handle itself (before training starts, or late, after a stop was said) ends it with status 130, or
-    the status it had already decided, without a traceback."""
+    the status it had already decided, without a traceback; on the command line (``argv`` None) both are
+    ignored once the status is known, while the process exits."""
+    status: int | None = None
+    while True:  # a signal that lands while the command ends, even here, keeps the status it had decided
+        try:
+            if status is None:
+                status = _main(argv)
+            if argv is None:
+                _ignore_late_signals()
+            return status
+        except KeyboardInterrupt:
+            if status is None:
+                status = _OUTCOME.get("status", 130)
+
+
+def _ignore_late_signals() -> None:
+    """Hold SIGINT and SIGTERM from now on, then ignore them (a pending one is then dropped)."""
+    with contextlib.suppress(AttributeError, OSError, ValueError):  # no pthread_sigmask on Windows
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def _main(argv: list[str] | None) -> int:
     debug, args = debug_requested(sys.argv[1:] if argv is None else list(argv))
     _OUTCOME.clear()
     term = None
@@ -645,6 +671,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ProxrlError, OSError) as e:
         if debug:
             raise
+        _decided(2)
         print(one_line(os_error_message(e) if isinstance(e, OSError) else e), file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
@@ -653,18 +680,14 @@ def main(argv: list[str] | None = None) -> int:
         if isinstance(e, RunSetInterrupted) and "status" not in _OUTCOME:  # a run set said what is on disk
             _decided(130)
             print(e.line, flush=True)
-        if debug and "status" not in _OUTCOME:
-            raise
         if "status" not in _OUTCOME:
+            _decided(130)
             what = "SIGTERM" if isinstance(e, _Terminated) else "SIGINT"
             line = f"proxrl: {what}: stopped (nothing was training yet); rerun the same command to start again"
             print(line, file=sys.stderr)
-        return _OUTCOME.get("status", 130)
+        return _OUTCOME["status"]
     finally:
-        if argv is None:  # the command line: from here on the process only exits, and a late signal is ignored
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        elif term is not None:
+        if argv is not None and term is not None:  # in a Python process (tests, notebooks): as it was
             signal.signal(signal.SIGTERM, term)
 
 

@@ -80,35 +80,35 @@ def _one_line(code: int, text: str, field: str) -> str:
         (["sweep", "valid.toml", "--out", "/dev/null"], "out", "is a file, not a directory; choose another --out"),
         (["sweep", "binary.toml"], "spec", "is not UTF-8 text (byte 0x89 at offset 0)"),
         (["sweep", "seeds_a.toml"], "seeds", "must be a non-empty list of integers"),
-        (["reproduce", "discrete", "--seeds", "0"], "seeds", "must be an integer in [1,"),
-        (["reproduce", "discrete", "--seeds", "-1"], "seeds", "must be an integer in [1,"),
-        (["reproduce", "hopper", "--seeds", "0"], "seeds", "must be an integer in [1,"),
+        (["reproduce", "discrete", "--seeds", "0"], "seeds", "must be a positive integer"),
+        (["reproduce", "discrete", "--seeds", "-1"], "seeds", "must be a positive integer"),
+        (["reproduce", "hopper", "--seeds", "0"], "seeds", "must be a positive integer"),
         (["reproduce", "hopper", "--methods", "ppo", "--env", "nosuch-v0"], "env", "nosuch-v0"),
         (["reproduce", "discrete", "--total-steps", "1", "--seeds", "1"], "total_steps", "at least one batch"),
         # hangs
         (["sweep", "empty.toml"], "spec", "says nothing to train"),
-        (["reproduce", "discrete", "--total-steps", "-1"], "total_steps", "must be an integer in [1,"),
-        (["reproduce", "discrete", "--total-steps", "0"], "total_steps", "must be an integer in [1,"),
-        (["reproduce", "discrete", "--workers", "0"], "workers", "must be an integer in [1,"),
+        (["reproduce", "discrete", "--total-steps", "-1"], "total_steps", "must be a positive integer"),
+        (["reproduce", "discrete", "--total-steps", "0"], "total_steps", "must be a positive integer"),
+        (["reproduce", "discrete", "--workers", "0"], "workers", "must be a positive integer"),
         (["reproduce", "discrete", "--out", "/dev/null"], "out", "is a file, not a directory"),
-        (["eval", "run", "--episodes", "99999999999"], "episodes", "must be an integer in [1, 1,000,000]"),
-        (["eval", "run", "--num-envs", "99999999"], "num_envs", "must be an integer in [1, 1,024]"),
+        (["eval", "run", "--episodes", "99999999999"], "episodes", "must be a positive integer (at most 1,000,000)"),
+        (["eval", "run", "--num-envs", "99999999"], "num_envs", "must be a positive integer (at most 1,024)"),
         # silent acceptances
         (["train", "--run-dir", ""], "run_dir", "must name a folder"),
         (["train", "--run-dir", "   "], "run_dir", "must name a folder"),
         (["train", "--run-dir", "R", "--no-save"], "run_dir", "conflicts with --no-save"),
-        (["plot", "run", "--bins", "0"], "bins", "must be an integer in [1, 10,000]"),
-        (["plot", "run", "--bins", "-5"], "bins", "must be an integer in [1, 10,000]"),
+        (["plot", "run", "--bins", "0"], "bins", "must be a positive integer (at most 10,000)"),
+        (["plot", "run", "--bins", "-5"], "bins", "must be a positive integer (at most 10,000)"),
         (["plot", "run", "--out", ""], "out", "must name the image file"),
-        (["sweep", "valid.toml", "--workers", "0"], "workers", "must be an integer in [1,"),
-        (["sweep", "valid.toml", "--workers", "-1"], "workers", "must be an integer in [1,"),
+        (["sweep", "valid.toml", "--workers", "0"], "workers", "must be a positive integer"),
+        (["sweep", "valid.toml", "--workers", "-1"], "workers", "must be a positive integer"),
         (["sweep", "seeds_empty.toml"], "seeds", "must be a non-empty list"),
         (["sweep", "valid.toml", "--backend", "local", "--ray-address", "nohost:1"], "ray_address", "--backend ray"),
         (["resume", "a_file"], "run_dir", "is a file, not a folder"),
         (["resume", "/etc/passwd"], "run_dir", "is a file, not a folder"),
         # more of the same kind
         (["eval", "a_file"], "run_dir", "is a file, not a folder"),
-        (["eval", "run", "--video-episodes", "20", "--episodes", "2"], "video_episodes", "[1, 2]"),
+        (["eval", "run", "--video-episodes", "20", "--episodes", "2"], "video_episodes", "(at most 2)"),
         (["summarize", "a_file"], "sweep_dir", "is a file, not a folder"),
         (["summarize", "bad_sweep"], "sweep_dir", "holds a sweep.json that proxrl sweep did not write"),
         (["sweep", "a_dir"], "spec", "is a folder"),
@@ -486,3 +486,35 @@ def test_load_of_a_folder_that_does_not_exist_says_so(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(CheckpointError, match=r"is a file, not a run directory"):
         proxrl.load(tmp_path / "f")
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
+def test_the_command_line_keeps_130_when_a_signal_follows_the_interrupted_line(tmp_path, sig):
+    """The real process: a second signal sent the moment `interrupted at ...` is read, while the command ends
+    (before issue 34: a KeyboardInterrupt traceback and -2, or 143 for SIGTERM)."""
+    import signal
+    import subprocess
+    import time
+
+    root = Path(__file__).resolve().parents[1]
+    cmd = [sys.executable, "-m", "proxrl.cli", "train", "--env", "CartPole-v1", "--algo", "ppo", "--no-save"]
+    cmd += ["--total-steps", "10000000", "--num-envs", "2", "--ppo.num-steps", "64", "--ppo.num-minibatches", "2"]
+    cmd += ["--ppo.num-epochs", "1", "--no-progress"]
+    p = subprocess.Popen(
+        cmd,
+        cwd=tmp_path,
+        env=dict(os.environ) | {"PYTHONPATH": str(root)},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    first = p.stdout.readline()
+    assert first.startswith("proxrl train:"), first
+    time.sleep(3)  # in the training loop (its handler installed 0.1-0.5 s after that line)
+    p.send_signal(getattr(signal, sig))
+    line = p.stdout.readline()
+    p.send_signal(getattr(signal, sig))  # late: while the command ends
+    out, err = p.communicate(timeout=120)
+    assert line.startswith("interrupted at") and p.returncode == 130, (line, p.returncode, err)
+    assert "Traceback" not in err, err
