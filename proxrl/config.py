@@ -436,11 +436,13 @@ def _choice(name: str, value: str, options: tuple[str, ...] | list[str]) -> None
         raise ConfigError(name, value, f"must be one of {', '.join(options)}{closest(str(value), options)}")
 
 
-def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: str = "fast") -> None:
+def validate_constraint(
+    c: ConstraintConfig, prefix: str = "proximity", update: str = "fast", num_updates: int = 1
+) -> Any:
     """Check one active constraint's fields (:func:`check_constraint_fields`) and warn when, with
     ``update`` (the run's), it has no effect; combinations needing the policy are checked when the
-    learner is built (:func:`proxrl.learner.build_constraints`)."""
-    resolved = check_constraint_fields(c, prefix)
+    learner is built (:func:`proxrl.learner.build_constraints`). Returns the resolved constraint."""
+    resolved = check_constraint_fields(c, prefix, num_updates)
     if resolved.follows_params and update == "fast" and c.anchor_every == "step" and not resolved.inactive:
         warnings.warn(
             f"{prefix}: with the fast update, an anchor moved to the current parameters at every step "
@@ -448,13 +450,14 @@ def validate_constraint(c: ConstraintConfig, prefix: str = "proximity", update: 
             "the constraint has no effect. Use anchor_every='iteration', an EMA decay > 0, or update='exact'.",
             stacklevel=3,
         )
+    return resolved
 
 
-def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> Any:
+def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity", num_updates: int = 1) -> Any:
     """ConfigError for a field of the constraint ``c`` (named ``prefix``) outside its range, a name not in
     the registry, a parameter its entry does not take, or a statistic, distance and anchor that do not go
     together; checked for plain PPO / A2C too. Returns the resolved constraint
-    (:func:`proxrl.formulas.settings.resolve`, with one k-update for a schedule's length)."""
+    (:func:`proxrl.formulas.settings.resolve`; ``num_updates``: the run's k-updates, a schedule's length)."""
     from proxrl.formulas.settings import resolve
 
     _choice(f"{prefix}.anchor_every", c.anchor_every, ("step", "iteration"))
@@ -464,7 +467,7 @@ def check_constraint_fields(c: ConstraintConfig, prefix: str = "proximity") -> A
     _in_range(f"{prefix}.k_final", c.k_final, 0.0, math.inf, hi_open=True)
     _positive(f"{prefix}.target", c.target)
     _positive(f"{prefix}.huber_delta", c.huber_delta)
-    return resolve(c, num_updates=1, prefix=prefix)
+    return resolve(c, num_updates=num_updates, prefix=prefix)
 
 
 def _check_env_processes(cfg: TrainConfig) -> None:

@@ -62,8 +62,7 @@ def build_constraints(
     active, every = [], []
     for i, c in enumerate(configs):
         prefix = "proximity" if i == 0 else f"extra_constraints[{i - 1}]"
-        validate_constraint(c, prefix, update)
-        resolved = resolve(c, num_updates=num_iterations, prefix=prefix)
+        resolved = validate_constraint(c, prefix, update, num_iterations)
         stat = resolved.statistic
         if stat.needs_gaussian and getattr(model, "kind", "gaussian") != "gaussian":
             raise ConfigError(
