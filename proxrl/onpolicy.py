@@ -93,8 +93,8 @@ def make_update(ctx: StepContext, gamma: float, gae_lambda: float, num_seeds: in
         def minibatch(carry: tuple, xs: tuple) -> tuple:
             params, opt_state, cstates = carry
             mbatch, k = xs
-            params, opt_state, cstates, m = step_fn(ctx, params, opt_state, cstates, mbatch, k)
-            return (params, opt_state, cstates), m
+            params, opt_state, cstates, m, d = step_fn(ctx, params, opt_state, cstates, mbatch, k)
+            return (params, opt_state, cstates), (m, d)
 
         def epoch(carry: tuple, k: jax.Array) -> tuple:
             kp, ks = jax.random.split(k)
@@ -103,15 +103,17 @@ def make_update(ctx: StepContext, gamma: float, gae_lambda: float, num_seeds: in
             return jax.lax.scan(minibatch, carry, (shuffled, jax.random.split(ks, ctx.num_minibatches)))
 
         carry = (learner.params, learner.opt_state, learner.constraints)
-        (params, opt_state, cstates), metrics = jax.lax.scan(epoch, carry, jax.random.split(ek, ctx.num_epochs))
+        (params, opt_state, cstates), (metrics, dists) = jax.lax.scan(
+            epoch, carry, jax.random.split(ek, ctx.num_epochs)
+        )
         metrics = jax.tree.map(jnp.mean, metrics)
         cons = ctx.constraints
         if cons.constraints:
             # per-iteration anchors (and the statistic EMA) see the first minibatch's states
             _, auxes = cons.penalty(cstates, params, ctx.policy_fn, batch.obs[:mb])
             cstates = advance_anchors(ctx, cstates, params, auxes, "iteration")
-            dists = [metrics[f"proximity/{c.name}/distance"] for c in cons.constraints]
-            cstates = cons.update_magnitude(cstates, dists)  # k moves once per iteration
+            # k moves once per iteration, on each constraint's mean distance over the iteration's steps
+            cstates = cons.update_magnitude(cstates, [jnp.mean(d) for d in dists])
         metrics["losses/explained_variance"] = explained_variance(batch.values, batch.returns)
         # the schedule's value in this iteration, from the learner's own count (not the optimizer's state)
         metrics["charts/learning_rate"] = ctx.schedule(learner.iteration * (ctx.num_epochs * ctx.num_minibatches))

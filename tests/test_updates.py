@@ -187,7 +187,7 @@ def test_fast_step_with_sgd_is_eq4():
     params = learner.params
     batch = make_batch(model, params)
     states, _, _ = ema_anchor_states(ctx, learner, batch.obs)
-    new, _, _, _ = fast_step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(0))
+    new, _, _, _, _ = fast_step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(0))
     g_loss = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
     expected = jax.tree.map(lambda p, g: p - lr * g, params, g_loss)
     ls, ls_anchor = params["actor"]["params"]["log_std"], states[0].anchor.params["actor"]["params"]["log_std"]
@@ -225,8 +225,8 @@ def test_k_zero_fast_step_is_plain_ppo_bit_for_bit(name):
     key = jax.random.PRNGKey(0)
     for i in range(3):
         batch = make_batch(model, l0.params, seed=i)
-        p0, o0, c0, m0 = fast_step(ctx0, p0, o0, c0, batch, key)
-        pp, op, cp, mp = fast_step(ctxp, pp, op, cp, batch, key)
+        p0, o0, c0, m0, _ = fast_step(ctx0, p0, o0, c0, batch, key)
+        pp, op, cp, mp, _ = fast_step(ctxp, pp, op, cp, batch, key)
         assert_trees_equal(p0, pp)
         assert_trees_equal(o0, op)
         assert m0["losses/total"] == mp["losses/total"]
@@ -306,7 +306,7 @@ def test_previous_anchor_per_step_follows_the_iterate():
     cfg = ConstraintConfig(statistic="distribution", distance="kl", anchor="previous", anchor_every="step", k=0.3)
     model, ctx, learner = build(cfg)
     batch = make_batch(model, learner.params)
-    new, _, states, _ = fast_step(
+    new, _, states, _, _ = fast_step(
         ctx, learner.params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(0)
     )
     assert_trees_equal(states[0].anchor.params, new)
@@ -348,7 +348,7 @@ def test_l2_pull_to_the_last_iterate_with_sgd(update):
     anchor = perturb(params, 0.05, seed=4)
     states = ctx.constraints.init(anchor, ctx.policy_fn, batch.obs)
     step = fast_step if update == "fast" else exact_step
-    new, _, new_states, metrics = step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(0))
+    new, _, new_states, metrics, _ = step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(0))
     g = ravel_pytree(jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params))[0]
     a = ravel_pytree(anchor)[0]
     if update == "fast":
@@ -396,7 +396,9 @@ def test_exact_step_k_zero_sgd_is_plain_gradient_ascent_eq2(noise):
     assert ctx.update == "exact" and ctx.exact["noise"] == noise
     params = learner.params
     batch = make_batch(model, params)
-    new, _, _, metrics = exact_step(ctx, params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1))
+    new, _, _, metrics, _ = exact_step(
+        ctx, params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1)
+    )
     g = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
     assert_trees_close(new, jax.tree.map(lambda p, gg: p - lr * gg, params, g), rtol=1e-5, atol=1e-6)
     assert float(optax.tree.norm(jax.tree.map(jnp.subtract, new, params))) > 1e-3
@@ -410,8 +412,8 @@ def test_exact_step_k_zero_adam_is_the_adam_step():
     params = learner.params
     batch = make_batch(model, params)
     args = (params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(1))
-    new_exact, opt_exact, _, _ = exact_step(ctx, *args)
-    new_fast, opt_fast, _, _ = fast_step(ctx, *args)
+    new_exact, opt_exact, _, _, _ = exact_step(ctx, *args)
+    new_fast, opt_fast, _, _, _ = fast_step(ctx, *args)
     assert_trees_close(new_exact, new_fast, rtol=1e-6, atol=1e-7)
     assert_trees_equal(opt_exact, opt_fast)
     # and by hand: the first Adam step is -lr * g / (|g| + eps) (m_hat = g, v_hat = g^2)
@@ -436,7 +438,7 @@ def test_exact_step_with_a_linear_statistic_solves_eq3_in_closed_form(optimizer)
     batch = make_batch(model, params)
     anchor_params = perturb(params, 0.0, log_std_shift=np.array([0.5, -0.7]))
     states = ctx.constraints.init(anchor_params, ctx.policy_fn, batch.obs)
-    new, _, _, metrics = exact_step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(1))
+    new, _, _, metrics, _ = exact_step(ctx, params, learner.opt_state, states, batch, jax.random.PRNGKey(1))
 
     g = jax.grad(lambda p: ctx.loss_fn(p, batch)[0])(params)
     if optimizer == "sgd":
@@ -522,10 +524,10 @@ def test_exact_noise_changes_the_start_and_is_reproducible_for_a_key():
     batch = make_batch(model, learner.params)
     states, _, _ = ema_anchor_states(ctx_n, learner, batch.obs)
     args = (learner.params, learner.opt_state, states, batch)
-    r1, _, _, m1 = exact_step(ctx_n, *args, jax.random.PRNGKey(5))
-    r2, _, _, _ = exact_step(ctx_n, *args, jax.random.PRNGKey(5))
-    r3, _, _, _ = exact_step(ctx_n, *args, jax.random.PRNGKey(6))
-    r0, _, _, _ = exact_step(ctx_c, *args, jax.random.PRNGKey(5))
+    r1, _, _, m1, _ = exact_step(ctx_n, *args, jax.random.PRNGKey(5))
+    r2, _, _, _, _ = exact_step(ctx_n, *args, jax.random.PRNGKey(5))
+    r3, _, _, _, _ = exact_step(ctx_n, *args, jax.random.PRNGKey(6))
+    r0, _, _, _, _ = exact_step(ctx_c, *args, jax.random.PRNGKey(5))
     assert float(m1["proximity/inner_steps"]) == 1.0
     assert_trees_equal(r1, r2)
     v1, v2, v3, v0 = (ravel_pytree(r)[0] for r in (r1, r2, r3, r0))
@@ -534,3 +536,20 @@ def test_exact_noise_changes_the_start_and_is_reproducible_for_a_key():
     # noise survives scaled by (1 - s) (plus the tiny change of the penalty gradient); its std is sigma
     est = np.asarray(v1 - v0, np.float64) / (1 - s)
     assert abs(est.std() / sigma - 1) < 0.3  # ~90 parameters: SE of the std ~ 7 %
+
+
+def test_step_returns_each_constraints_distance_typed():
+    """k's update reads the distances from the step's typed result, not from a metric by name: they are the
+    constraints' own ``ConstraintAux.distance`` at the step's parameters."""
+    cfg = dataclasses.replace(
+        make_config(ConstraintConfig(k=0.5, decay=0.9)),
+        extra_constraints=(ConstraintConfig(statistic="log_std", distance="absolute", k=0.1),),
+    )
+    model, ctx, learner = build_learner(cfg, OBS_DIM, ACT_DIM)
+    params = perturb(learner.params)  # away from the anchors, so that the distances are not 0
+    batch = make_batch(model, params)
+    out = fast_step(ctx, params, learner.opt_state, learner.constraints, batch, jax.random.PRNGKey(0))
+    _, auxes = ctx.constraints.penalty(learner.constraints, params, ctx.policy_fn, batch.obs)
+    assert len(out.distances) == 2
+    for got, aux in zip(out.distances, auxes, strict=True):
+        assert float(got) == float(aux.distance) > 0

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -18,12 +18,27 @@ import proxrl.proximity as px
 
 __all__ = [
     "StepContext",
+    "StepResult",
     "advance_anchors",
     "guard_nonfinite",
     "learning_rate_schedule",
     "make_optimizer",
     "make_preconditioner",
 ]
+
+
+class StepResult(NamedTuple):
+    """What one gradient step (:func:`~proxrl.updates.fast.fast_step`, :func:`~proxrl.updates.exact.exact_step`)
+    returns: the new parameters, optimizer state and constraint states, the step's metrics, and ``distances``,
+    each constraint's distance d_i(f_i(theta~_i), f_i(theta)) at the step (from its typed
+    :class:`~proxrl.proximity.ConstraintAux`): what k's update needs, so it never reads a metric by name."""
+
+    params: Any
+    opt_state: Any
+    cstates: Any
+    metrics: dict[str, jax.Array]
+    distances: tuple[jax.Array, ...]
+
 
 ADAM_B2 = 0.999
 RMS_DECAY = 0.99

@@ -14,14 +14,12 @@ import jax.numpy as jnp
 import optax
 
 import proxrl.proximity as px
-from proxrl.updates.common import StepContext, advance_anchors, guard_nonfinite
+from proxrl.updates.common import StepContext, StepResult, advance_anchors, guard_nonfinite
 
 __all__ = ["exact_step"]
 
 
-def exact_step(
-    ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
-) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
+def exact_step(ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array) -> StepResult:
     """theta_{t+1} = the proximal step of Algorithm 1 from theta_t + noise; then move the per-step anchors."""
     (loss, metrics), grads = jax.value_and_grad(ctx.loss_fn, has_aux=True)(params, batch)
 
@@ -55,4 +53,4 @@ def exact_step(
         "proximity/inner_residual": info.residual,
         "proximity/inner_fallback": info.fallback,
     }
-    return new_params, opt_state, cstates, metrics
+    return StepResult(new_params, opt_state, cstates, metrics, tuple(a.distance for a in auxes))

@@ -12,7 +12,7 @@ from typing import Any
 import jax
 import optax
 
-from proxrl.updates.common import StepContext, advance_anchors, guard_nonfinite
+from proxrl.updates.common import StepContext, StepResult, advance_anchors, guard_nonfinite
 
 __all__ = ["fast_step", "fast_objective"]
 
@@ -26,9 +26,7 @@ def fast_objective(ctx: StepContext, params: Any, cstates: Any, batch: Any) -> t
     return loss + penalty, (metrics | ctx.constraints.metrics(auxes), auxes)
 
 
-def fast_step(
-    ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array
-) -> tuple[Any, Any, Any, dict[str, jax.Array]]:
+def fast_step(ctx: StepContext, params: Any, opt_state: Any, cstates: Any, batch: Any, key: jax.Array) -> StepResult:
     """theta <- optimizer step along the gradient of the penalised loss; then move the per-step anchors."""
     del key
     (total, (metrics, auxes)), grads = jax.value_and_grad(fast_objective, argnums=1, has_aux=True)(
@@ -39,4 +37,4 @@ def fast_step(
     (new_params, opt_state), bad = guard_nonfinite(ctx, total, grads, (new_params, new_opt_state), (params, opt_state))
     cstates = advance_anchors(ctx, cstates, new_params, auxes, "step")
     metrics = metrics | {"losses/total": total, "losses/grad_norm": optax.tree.norm(grads), "losses/nonfinite": bad}
-    return new_params, opt_state, cstates, metrics
+    return StepResult(new_params, opt_state, cstates, metrics, tuple(a.distance for a in auxes))
