@@ -221,8 +221,8 @@ def prepare(work: Path) -> None:
 
 def _patch_work() -> list[tuple[Any, str, Any]]:
     import proxrl.evaluate
-    import proxrl.experiments.reproduce
-    import proxrl.experiments.sweep
+    import proxrl.runsets.reproduce
+    import proxrl.runsets.sweep
     import proxrl.train
 
     def reached(*args: Any, **kwargs: Any) -> None:
@@ -230,8 +230,8 @@ def _patch_work() -> list[tuple[Any, str, Any]]:
 
     targets = [
         (proxrl.train, "train"),
-        (proxrl.experiments.sweep, "run_units"),
-        (proxrl.experiments.reproduce, "run_units"),
+        (proxrl.runsets.sweep, "run_units"),
+        (proxrl.runsets.reproduce, "run_units"),
         (proxrl.evaluate, "load_run"),
     ]
     saved = [(mod, name, getattr(mod, name)) for mod, name in targets]

@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_entropy, final_return, iqm, read_metrics, verdict
-from proxrl.experiments.sweep import load_spec, run_sweep, summarize_sweep
 from proxrl.plotting import plot_metric
+from proxrl.runsets.sweep import load_spec, run_sweep, summarize_sweep
 
 
 def main() -> None:

@@ -2,7 +2,7 @@
 
     .venv/bin/python experiments/ppo_hopper.py --seeds 5 --total-steps 1000000 --workers 2
 
-Each run is a resumable unit (``proxrl.experiments.runset``) in its own process (``--workers`` at a
+Each run is a resumable unit (``proxrl.runsets.runset``) in its own process (``--workers`` at a
 time): killed and restarted, the script skips finished runs and resumes the others. The 8x256 PPO
 and PC-PPO runs live in runs/reproduce-hopper and are shared with ``proxrl reproduce hopper``.
 Writes under ``--out``: one CSV per run, summary.csv,
@@ -22,8 +22,8 @@ import numpy as np
 
 from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, final_return, iqm, read_metrics
 from proxrl.config import TrainConfig
-from proxrl.experiments.runset import Unit, run_units, unit_status
 from proxrl.plotting import plot_metric
+from proxrl.runsets.runset import Unit, run_units, unit_status
 
 R = dataclasses.replace
 

@@ -163,7 +163,7 @@ def rest_specs(spec: Path, method: str, dest: Path, where: Path) -> list[Path]:
     the runs still missing, one per set of missing seeds (``[[configs]]``, no grid), written under ``where``."""
     from tuning import _toml_line
 
-    from proxrl.experiments.sweep import configurations, load_spec
+    from proxrl.runsets.sweep import configurations, load_spec
 
     s = load_spec(spec)
     groups: dict[tuple[int, ...], list[dict]] = {}
@@ -192,7 +192,7 @@ def cmd_run(task: str, stage: int, workers: int) -> list[str]:
     results/primary/<task>/tuning (a fresh machine) runs only the missing ones (:func:`rest_specs`)."""
     from tuning import _sweep_dir, collect, collected
 
-    from proxrl.experiments.sweep import run_sweep
+    from proxrl.runsets.sweep import run_sweep
 
     specs = list(SPEC1[task].items()) if stage == 1 else [("", stage2_spec(task))]
     missing = []
@@ -220,7 +220,7 @@ def cmd_collect(task: str, stage: int, sweeps: Path) -> list[str]:
     sweep goes on."""
     from tuning import collect
 
-    from proxrl.experiments.sweep import load_spec
+    from proxrl.runsets.sweep import load_spec
 
     specs = list(SPEC1[task].items()) if stage == 1 else [("", stage2_spec(task))]
     missing = []
@@ -406,7 +406,7 @@ def cmd_collect_final(task: str, look: int, sweeps: Path) -> list[str]:
     from tuning import collect
 
     from proxrl.evaluate import evaluate
-    from proxrl.experiments.sweep import load_spec
+    from proxrl.runsets.sweep import load_spec
 
     spec = final_block_spec(task, look)
     folder = sweeps / str(load_spec(spec)["name"])

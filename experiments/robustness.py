@@ -41,7 +41,7 @@ from proxrl.analysis import (
     sign_test,
 )
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import run_sweep, trial_finished
+from proxrl.runsets.sweep import run_sweep, trial_finished
 
 METHODS = ("ppo", "pc-ppo")
 LR, LS = "ppo.learning_rate", "policy.log_std_init"
@@ -257,7 +257,7 @@ def main() -> None:
     sweep, out = Path(args.sweep_dir), Path(args.out)
     if not args.report_only:
         run_sweep(args.spec, sweep, args.workers)
-    from proxrl.experiments.sweep import load_spec
+    from proxrl.runsets.sweep import load_spec
 
     spec = load_spec(args.spec)
     lrs, lss, seeds = sorted(spec["grid"][LR]), sorted(spec["grid"][LS]), list(spec["seeds"])

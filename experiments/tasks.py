@@ -24,8 +24,8 @@ import numpy as np
 
 from proxrl.analysis import binned_curve, bootstrap_ci, collapsed, final_entropy, final_return, iqm, read_metrics
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
+from proxrl.runsets.sweep import load_spec, run_sweep, trial_finished
 
 
 def finished_runs(sweep: Path) -> list[tuple[dict, dict]]:

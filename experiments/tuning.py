@@ -34,8 +34,8 @@ import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_entropy, final_return, format_verdict, holm, iqm, read_metrics, verdict
 from proxrl.config import from_dict
-from proxrl.experiments.sweep import configurations, load_spec, run_sweep, trial_finished
 from proxrl.plotting import plot_metric
+from proxrl.runsets.sweep import configurations, load_spec, run_sweep, trial_finished
 
 ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("ppo", "bonus", "pc-ppo")

@@ -213,7 +213,7 @@ def _existing_folder(name: str, value: str, what: str) -> Path:
 
 
 def _sweep(args: SweepArgs) -> int:
-    from proxrl.experiments.sweep import load_spec, run_sweep, sweep_units
+    from proxrl.runsets.sweep import load_spec, run_sweep, sweep_units
 
     _int_in("workers", args.workers, 1, MAX_WORKERS)
     if args.backend != "ray" and args.ray_address is not None:
@@ -240,7 +240,7 @@ def _summarize(args: SummarizeArgs) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from proxrl.experiments.sweep import summarize_sweep
+    from proxrl.runsets.sweep import summarize_sweep
 
     folder = _existing_folder("sweep_dir", args.sweep_dir, "a folder written by proxrl sweep")
     if not (folder / "sweep.json").is_file():
@@ -258,7 +258,7 @@ def _summarize(args: SummarizeArgs) -> int:
 
 
 def _reproduce(args: ReproduceArgs, argv: list[str]) -> int:
-    from proxrl.experiments.reproduce import TASKS, reproduce
+    from proxrl.runsets.reproduce import TASKS, reproduce
 
     _int_in("seeds", args.seeds, 1, MAX_SEEDS)
     if args.workers is not None:
@@ -675,7 +675,7 @@ def _main(argv: list[str] | None) -> int:
         print(one_line(os_error_message(e) if isinstance(e, OSError) else e), file=sys.stderr)
         return 2
     except KeyboardInterrupt as e:
-        from proxrl.experiments.runset import RunSetInterrupted
+        from proxrl.runsets.runset import RunSetInterrupted
 
         if isinstance(e, RunSetInterrupted) and "status" not in _OUTCOME:  # a run set said what is on disk
             _decided(130)

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 import proxrl.evaluate
-import proxrl.experiments.reproduce
-import proxrl.experiments.sweep
+import proxrl.runsets.reproduce
+import proxrl.runsets.sweep
 import proxrl.train
 from proxrl.cli import main
 
@@ -36,8 +36,8 @@ def cli(monkeypatch, capsys, tmp_path):
     command got to its work, else "refused"."""
     for target in (
         (proxrl.train, "train"),
-        (proxrl.experiments.sweep, "run_units"),
-        (proxrl.experiments.reproduce, "run_units"),
+        (proxrl.runsets.sweep, "run_units"),
+        (proxrl.runsets.reproduce, "run_units"),
         (proxrl.evaluate, "load_run"),
     ):
         monkeypatch.setattr(*target, _reached)

@@ -167,8 +167,8 @@ def test_auto_env_processes_resolves_for_a_lone_run_and_to_1_in_a_run_set(monkey
     from proxrl import TrainConfig
     from proxrl import env_workers as ew
     from proxrl.env_backends import env_backend
-    from proxrl.experiments.runset import _same_run
     from proxrl.plan import resolve
+    from proxrl.runsets.runset import _same_run
 
     def auto(cfg):
         return env_backend(cfg.env_backend).processes(cfg)

@@ -30,7 +30,7 @@ def _write_metrics(path: Path, steps: np.ndarray, rng: np.random.Generator, log_
 @pytest.fixture
 def fake_runs(monkeypatch):
     """reproduce() with run_units replaced by one that writes synthetic metrics: no training."""
-    import proxrl.experiments.reproduce as rep
+    import proxrl.runsets.reproduce as rep
 
     def run_units(units, workers):
         for u in units:
@@ -124,7 +124,7 @@ def test_progress_reports_current_steps_per_second_eta_and_plain_lines(monkeypat
 
 
 def test_reproduce_takes_user_envs_kwargs_and_imports(tmp_path, monkeypatch):
-    import proxrl.experiments.reproduce as rep
+    import proxrl.runsets.reproduce as rep
 
     (tmp_path / "repplug.py").write_text(
         "import gymnasium as gym\n"

@@ -211,7 +211,7 @@ def test_initial_anchor_never_moves_and_its_gradient_is_l2_init():
 def test_plugin_from_proxrl_train_round_trips_config_resume_and_sweep(plugin, tmp_path):
     from proxrl.cli import main
     from proxrl.config import from_dict
-    from proxrl.experiments.sweep import sweep_units
+    from proxrl.runsets.sweep import sweep_units
     from proxrl.train import resume
 
     run = tmp_path / "run"

@@ -64,7 +64,7 @@ def _fake_run(path, level: float) -> None:
 
 def test_two_stage_selection_writes_the_stage2_spec_and_three_final_blocks(tmp_path, monkeypatch):
     import experiments.primary as P
-    from proxrl.experiments.sweep import configurations, load_spec
+    from proxrl.runsets.sweep import configurations, load_spec
 
     monkeypatch.setattr(P, "OUT", tmp_path / "primary")
     monkeypatch.setattr(P, "SPECS", tmp_path)
@@ -136,7 +136,7 @@ def test_report_reads_the_complete_blocks_only(tmp_path):
 
 def test_rest_specs_list_exactly_the_runs_not_committed(tmp_path):
     import experiments.primary as P
-    from proxrl.experiments.sweep import configurations, load_spec
+    from proxrl.runsets.sweep import configurations, load_spec
 
     spec = P.SPEC1["hopper"]["ppo"]
     dest = tmp_path / "tuning"

@@ -145,11 +145,11 @@ def _trainer_on(tag: str) -> tuple[Path, int] | None:
     """(run dir, newest checkpoint iteration) of a training process of node ``tag`` with >= 2 checkpoints."""
     for pid in _pids_marked(tag):
         cmd = _cmdline(pid)
-        if "proxrl.experiments.runset" not in cmd:
+        if "proxrl.runsets.runset" not in cmd:
             continue
         try:
             run_dir = Path(
-                json.loads(Path(cmd[cmd.index("proxrl.experiments.runset") + 1]).read_text())["config"]["run_dir"]
+                json.loads(Path(cmd[cmd.index("proxrl.runsets.runset") + 1]).read_text())["config"]["run_dir"]
             )
         except (OSError, ValueError, KeyError, IndexError):
             continue
@@ -209,7 +209,7 @@ def test_a_cluster_that_wants_a_token_is_one_line_naming_the_fix():
     import types
 
     from proxrl.errors import ProxrlError
-    from proxrl.experiments.ray_backend import _connect
+    from proxrl.runsets.ray_backend import _connect
 
     class AuthenticationError(Exception):
         pass

@@ -12,12 +12,12 @@ import numpy as np
 import pytest
 
 from proxrl.analysis import bootstrap_ci, bootstrap_diff_ci, collapsed, iqm, sign_test
-from proxrl.experiments.reproduce import HOPPER_METHODS
+from proxrl.runsets.reproduce import HOPPER_METHODS
 
 SCRIPT = textwrap.dedent(
     """
     import sys
-    from proxrl.experiments.reproduce import reproduce_hopper
+    from proxrl.runsets.reproduce import reproduce_hopper
     from tests.conftest import small_config
     base = small_config(total_steps=1024, checkpoint_every=1)
     reproduce_hopper(seeds=2, total_steps=1024, out=sys.argv[1], runs_dir=sys.argv[2], workers=2,
@@ -120,7 +120,7 @@ def test_iqm_and_collapse_by_hand():
 
 def test_a_run_saved_before_a_config_field_existed_still_counts_as_the_same_run():
     from proxrl.config import TrainConfig, to_dict
-    from proxrl.experiments.runset import _same_run
+    from proxrl.runsets.runset import _same_run
 
     cfg = TrainConfig(algo="ppo", run_dir="a")
     saved = to_dict(TrainConfig(algo="ppo", run_dir="b", progress=False))

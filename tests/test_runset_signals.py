@@ -71,7 +71,7 @@ def test_ctrl_c_on_a_sweep_launches_nothing_more_says_what_is_kept_and_a_rerun_f
     bench = _bench()
     (tmp_path / "spec.toml").write_text(SPEC)
     argv = ("sweep", "spec.toml", "--out", "out", "--workers", "1")
-    from proxrl.experiments.sweep import load_spec, sweep_units
+    from proxrl.runsets.sweep import load_spec, sweep_units
 
     units = sweep_units(load_spec(tmp_path / "spec.toml"), tmp_path / "out")
     first, second = (Path(u.config.run_dir) for u, _ in units)

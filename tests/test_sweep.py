@@ -7,7 +7,7 @@ import pytest
 
 from proxrl import ConfigError, TrainConfig
 from proxrl.cli import main
-from proxrl.experiments.sweep import apply_overrides, configurations, load_spec, summarize_sweep
+from proxrl.runsets.sweep import apply_overrides, configurations, load_spec, summarize_sweep
 
 SPEC = """
 name = "tiny"
@@ -127,7 +127,7 @@ def test_ray_sweep_on_a_local_loopback_instance(tmp_path):
 
 
 def test_spec_base_and_cli_import_reach_user_envs_and_kwargs(tmp_path, monkeypatch):
-    from proxrl.experiments.sweep import sweep_units
+    from proxrl.runsets.sweep import sweep_units
 
     (tmp_path / "sweepplug.py").write_text(
         "import gymnasium as gym\n"

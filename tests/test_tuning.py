@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from experiments import tuning
-from proxrl.experiments.sweep import configurations, load_spec
+from proxrl.runsets.sweep import configurations, load_spec
 
 
 def test_hopper_candidates_match_the_studies_own_summaries():

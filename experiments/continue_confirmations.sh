@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Continue issue 18's pre-registered studies (experiments/PREREGISTRATION.md) from the repository root; every step
 # resumes where it stopped, so the script can be rerun after an interruption. PY: the Python to use.
-#   PY=.venv/bin/python nohup nice -n 19 bash experiments/continue_issue18.sh > runs/continue_issue18.log 2>&1 &
+#   PY=.venv/bin/python nohup nice -n 19 bash experiments/continue_confirmations.sh > runs/continue_confirmations.log 2>&1 &
 set -euo pipefail
 PY=${PY:-.venv/bin/python}
 export PYTHONPATH=.${PYTHONPATH:+:$PYTHONPATH}

@@ -135,7 +135,7 @@ def _popen(spec: str) -> subprocess.Popen:
     # the run set already trains one run per core: env_processes="auto" means 1 in its runs
     env = os.environ | {AUTO_ENV: os.environ.get(AUTO_ENV) or "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "proxrl.experiments.runset", spec],
+        [sys.executable, "-m", "proxrl.runsets.runset", spec],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -22,7 +22,7 @@ from typing import Any
 
 from proxrl.config import from_dict, to_dict
 from proxrl.errors import ProxrlError
-from proxrl.experiments.runset import Unit, _run_one
+from proxrl.runsets.runset import Unit, _run_one
 
 __all__ = ["run_units_ray"]
 

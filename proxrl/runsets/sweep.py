@@ -48,7 +48,7 @@ import numpy as np
 
 from proxrl.analysis import bootstrap_ci, final_return, iqm, read_metrics
 from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest, from_dict, to_dict, validate
-from proxrl.experiments.runset import RunSetInterrupted, Unit, interrupted_line, run_units
+from proxrl.runsets.runset import RunSetInterrupted, Unit, interrupted_line, run_units
 
 __all__ = ["load_spec", "apply_overrides", "sweep_units", "run_sweep", "summarize_sweep", "trial_finished"]
 
@@ -255,7 +255,7 @@ def run_sweep(
     if backend == "local":
         run_units([u for u, _ in units], workers)
     elif backend == "ray":
-        from proxrl.experiments.ray_backend import run_units_ray
+        from proxrl.runsets.ray_backend import run_units_ray
 
         try:
             run_units_ray([u for u, _ in units], ray_address)

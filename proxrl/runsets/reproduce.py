@@ -38,9 +38,9 @@ from proxrl.analysis import (
     read_metrics,
 )
 from proxrl.config import ConfigError, PPOConfig, TrainConfig, validate
-from proxrl.experiments.runset import Unit, run_units, unit_status
 from proxrl.plotting import plot_metric
 from proxrl.rundir import check_creatable
+from proxrl.runsets.runset import Unit, run_units, unit_status
 
 __all__ = ["DISCRETE_METHODS", "HOPPER_METHODS", "TASKS", "reproduce", "reproduce_hopper", "summarize", "task_units"]
 

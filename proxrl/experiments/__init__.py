@@ -1,1 +1,0 @@
-"""Experiments: the paper reproduction and studies, built on resumable run sets."""
