@@ -106,7 +106,7 @@ def main() -> None:
 
         import proxrl.rollout as prollout
 
-        make_vec_env, act = ptrain.make_vec_env, prollout.act
+        make_vec_env, act = ptrain.build_vec_env, prollout.act
 
         def timed_make_vec_env(*a, **k):
             envs = make_vec_env(*a, **k)
@@ -128,7 +128,7 @@ def main() -> None:
             inner["policy"] += time.perf_counter() - t
             return out
 
-        ptrain.make_vec_env, prollout.act = timed_make_vec_env, timed_act
+        ptrain.build_vec_env, prollout.act = timed_make_vec_env, timed_act
 
         # with --run-dir: the metrics row (CSV + TensorBoard) and the checkpoint writes (of proxrl.loop)
         import proxrl.loop as ploop

@@ -175,7 +175,10 @@ def test_registries_match():
         px.statistics.REGISTRY, "proxrl.formulas.statistics"
     )
     assert len(_built_in(px.distances.REGISTRY, "proxrl.formulas.distances")) >= 5
-    assert dict(pxt.distances.REGISTRY) == dict(px.distances.REGISTRY)
+    # the same names (other tests may register plugins, whose parametrised closures are built per view)
+    assert set(pxt.distances.REGISTRY) == set(px.distances.REGISTRY)
+    for n in _built_in(px.distances.REGISTRY, "proxrl.formulas.distances"):
+        assert pxt.distances.REGISTRY[n] == px.distances.REGISTRY[n]
     for n in _built_in(px.statistics.REGISTRY, "proxrl.formulas.statistics"):
         assert getattr(pxt.statistics, n) is getattr(px.statistics, n)
         s = px.statistics.REGISTRY[n]
