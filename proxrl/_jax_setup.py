@@ -2,12 +2,29 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
 from pathlib import Path
 
 import jax
 
-__all__ = ["configure_jax"]
+__all__ = ["configure_jax", "default_cache_dir"]
+
+
+def default_cache_dir() -> Path:
+    """``~/.cache/proxrl/jax/<vendor>-<isa>-<hash>``: one folder per CPU kind.
+
+    XLA compiles for the CPU it runs on, and JAX's cache key holds ``XLA_FLAGS`` but not the CPU, so a home
+    folder shared by machines of different CPUs (a cluster's network home) would hand AVX-512 code to an
+    AVX2 machine. The folder's name is the CPU's vendor, its highest vector instruction set and a hash of
+    its model and flags (:func:`proxrl.provenance.machine`)."""
+    from proxrl.provenance import machine
+
+    m = machine()
+    digest = hashlib.sha256(f"{m['arch']} {m['cpu']} {m['flags']}".encode()).hexdigest()[:10]
+    name = re.sub(r"[^A-Za-z0-9_.-]", "_", f"{m['vendor']}-{m['isa']}-{digest}")
+    return Path.home() / ".cache" / "proxrl" / "jax" / name
 
 
 def configure_jax() -> None:
@@ -17,10 +34,10 @@ def configure_jax() -> None:
       call per vector step) from ~55 us to ~23 us on this machine. JAX reads it when its CPU
       backend starts, so it must be set before the first array is made: proxrl does it at import.
       ``PROXRL_ASYNC_DISPATCH=1`` keeps JAX's default.
-    * The persistent compilation cache (``$PROXRL_JAX_CACHE``, default ``~/.cache/proxrl/jax``;
-      empty disables it) lets later processes skip every XLA compile: the update phase and the rollout's
-      policy call, and also the ~60 small executables (parameter init, key splits, tree maps) that each
-      compile in well under a second. JAX caches only compiles longer than
+    * The persistent compilation cache (``$PROXRL_JAX_CACHE``, default :func:`default_cache_dir`, one
+      folder per CPU kind; empty disables it) lets later processes skip every XLA compile: the update
+      phase, the rollout's policy call, and the ~60 small executables (parameter init, key splits, tree
+      maps) that each compile in well under a second. JAX caches only compiles longer than
       ``jax_persistent_cache_min_compile_time_secs``; at 0.5 s those small ones (7.7 s together on a
       loaded 2-core machine) were compiled again by every process, so the threshold is 0 (the cache of
       a Hopper run is about 0.6 MB). ``tests/test_compile_cache.py`` checks that a second identical run
@@ -28,7 +45,7 @@ def configure_jax() -> None:
     """
     if os.environ.get("PROXRL_ASYNC_DISPATCH", "") != "1":
         jax.config.update("jax_cpu_enable_async_dispatch", False)
-    cache = os.environ.get("PROXRL_JAX_CACHE", str(Path.home() / ".cache" / "proxrl" / "jax"))
+    cache = os.environ.get("PROXRL_JAX_CACHE", str(default_cache_dir()))
     if cache and jax.config.jax_compilation_cache_dir is None:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

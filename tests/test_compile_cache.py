@@ -45,3 +45,16 @@ def test_second_identical_run_compiles_nothing(tmp_path):
     assert first["requests"] > 10 and first["hits"] == 0, first
     second = _run(tmp_path / "cache")
     assert second["requests"] == first["requests"] and second["hits"] == second["requests"], (first, second)
+
+
+def test_default_cache_folder_is_per_cpu_kind(monkeypatch, tmp_path):
+    """JAX's cache key does not hold the CPU, so the default folder does: another CPU kind gets another one."""
+    import proxrl.provenance as prov
+    from proxrl._jax_setup import default_cache_dir
+
+    monkeypatch.setenv("HOME", str(tmp_path))
+    here = default_cache_dir()
+    assert here.parent == tmp_path / ".cache" / "proxrl" / "jax"
+    other = dict(prov.machine(), flags="sse4_2 avx avx2 fma", isa="avx2", vendor="AuthenticAMD")
+    monkeypatch.setattr(prov, "machine", lambda: other)
+    assert default_cache_dir().name.startswith("AuthenticAMD-avx2-") and default_cache_dir() != here
