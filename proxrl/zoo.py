@@ -13,6 +13,10 @@ Without ``--conf-file``, ``train --algo pcppo`` takes the zoo's tuned PPO hyperp
 paper's entropy constraint: squared distance, EMA anchor with decay 0.99, k = 0.01). A conf file of your own
 sets them per env with PCPPO's keyword arguments (``proximity``, ``proximity_update``, ``proximity_exact``)
 beside PPO's. Needs ``pip install "proxrl[zoo]"`` (rl-zoo3 2.9.2 and PyTorch; see docs/pytorch.md).
+
+Run the zoo in a process of its own, as ``python -m proxrl.zoo`` does: importing ``rl_zoo3`` replaces
+Gymnasium's ``TimeLimit`` for the whole process (``rl_zoo3.gym_patches``), which changes when episodes are
+truncated, so proxrl's own trainer must not share a process with it.
 """
 
 from __future__ import annotations
