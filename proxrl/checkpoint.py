@@ -30,8 +30,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import flax.serialization as fser
-import jax
 import numpy as np
 
 from proxrl.errors import ProxrlError
@@ -210,6 +208,9 @@ def save_checkpoint(
     loop: dict[str, Any] | None = None,
 ) -> Path:
     """Write ``ckpt_<iteration>.msgpack`` in ``directory`` and keep only the ``keep`` latest."""
+    import flax.serialization as fser
+    import jax
+
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -283,6 +284,8 @@ def _decode_payload(path: Path, data: bytes) -> Any:
         raise CheckpointError(f"{path} is a Python pickle, not a proxrl checkpoint (proxrl never unpickles)", "foreign")
     else:
         body = data  # version 1: plain msgpack, no checksum
+    import flax.serialization as fser  # here, not at the top: proxrl plot and --help read no checkpoint
+
     try:
         return fser.msgpack_restore(body)
     except Exception as e:  # msgpack raises several types for truncated / garbage input
@@ -398,6 +401,9 @@ class CheckpointSchedule:
 
 def restore_learner(template: Any, state: Any, path: Path | str = "checkpoint") -> Any:
     """Restore a learner state dict into ``template`` (same structure and shapes), or raise."""
+    import flax.serialization as fser
+    import jax
+
     try:
         restored = fser.from_state_dict(template, state)
     except (ValueError, KeyError, TypeError) as e:

@@ -22,8 +22,7 @@ from typing import Annotated, Any, Literal
 import tyro
 
 from proxrl.config import INT32_MAX, ConfigError, TrainConfig, closest
-from proxrl.errors import ProxrlError
-from proxrl.loop import StopNow
+from proxrl.errors import ProxrlError, StopNow
 from proxrl.plan import resolve
 from proxrl.plugins import EnvKwargs, Imports, import_modules
 
@@ -212,6 +211,16 @@ def _existing_folder(name: str, value: str, what: str) -> Path:
     return p
 
 
+def _jax_entry() -> None:
+    """Set JAX's global options (:func:`proxrl._jax_setup.configure_jax`): the command line is an entry point.
+    Each command that runs JAX calls it once its arguments are checked and before any ``--import`` (a user
+    module may make a JAX array, after which the options no longer apply), so that ``--help`` and errors in
+    the arguments answer without importing JAX."""
+    from proxrl._jax_setup import configure_jax
+
+    configure_jax()
+
+
 def _sweep(args: SweepArgs) -> int:
     from proxrl.runsets.sweep import load_spec, run_sweep, sweep_units
 
@@ -220,13 +229,14 @@ def _sweep(args: SweepArgs) -> int:
         raise ConfigError(
             "ray_address", args.ray_address, "applies to --backend ray only: add --backend ray, or drop --ray-address"
         )
-    import_modules(args.imports, "import")
     if args.backend == "ray":
         try:
             import ray.tune  # noqa: F401
         except ImportError as e:
             raise ConfigError("backend", "ray", f"needs Ray Tune: pip install 'proxrl[ray]' ({e})") from None
     spec = load_spec(args.spec)
+    _jax_entry()  # before any user module: --import, and the spec's own imports (checked in sweep_units)
+    import_modules(args.imports, "import")
     out = args.out if args.out is not None else f"runs/sweeps/{spec.get('name', Path(args.spec).stem)}"
     _output_folder("out", out, "the sweep's folder")
     sweep_units(spec, Path(out))  # every trial's config validated before anything is written
@@ -237,14 +247,14 @@ def _sweep(args: SweepArgs) -> int:
 
 
 def _summarize(args: SummarizeArgs) -> int:
+    folder = _existing_folder("sweep_dir", args.sweep_dir, "a folder written by proxrl sweep")
+    if not (folder / "sweep.json").is_file():
+        raise ConfigError("sweep_dir", args.sweep_dir, "must be a folder written by proxrl sweep (holds no sweep.json)")
     from rich.console import Console
     from rich.table import Table
 
     from proxrl.runsets.sweep import summarize_sweep
 
-    folder = _existing_folder("sweep_dir", args.sweep_dir, "a folder written by proxrl sweep")
-    if not (folder / "sweep.json").is_file():
-        raise ConfigError("sweep_dir", args.sweep_dir, "must be a folder written by proxrl sweep (holds no sweep.json)")
     rows = summarize_sweep(args.sweep_dir)
     table = Table(title=f"{args.sweep_dir}: final return per configuration (best first)")
     cols = [c for c in dict.fromkeys(k for r in rows for k in r) if c != "config_id"]
@@ -270,6 +280,7 @@ def _reproduce(args: ReproduceArgs, argv: list[str]) -> int:
     for name, value in (("methods", args.methods), ("env", args.env)):
         if value is not None and not value:
             raise ConfigError(name, value, f"needs at least one value (or leave --{name} out)")
+    _jax_entry()
     import_modules(args.imports, "import")
     task = TASKS[args.task]
     base = task.base
@@ -423,10 +434,11 @@ def kept_checkpoint(cfg: TrainConfig) -> str:
 
 
 def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int:
-    from proxrl.train import train
-
     callback = None
     if resume_args is not None:
+        _jax_entry()
+        from proxrl.train import train
+
         resume_dir = resume_args.run_dir
         cfg, iteration, step = _resume_point(resume_dir, resume_args.checkpoint)
         if resume_args.total_steps is not None:
@@ -460,7 +472,12 @@ def _train(args: TrainArgs | None, resume_args: ResumeArgs | None = None) -> int
             evaluator = PeriodicEval(
                 cfg.run_dir or "", args.eval_every, args.eval_episodes, tensorboard=cfg.tensorboard
             )
+        if cfg.imports or ":" in cfg.env:  # user modules run while the config is checked: JAX's options first
+            _jax_entry()
         plan = resolve(cfg)  # validated once (train takes the plan), before the description divides by the batch
+        _jax_entry()
+        from proxrl.train import train
+
         where = f"run dir {cfg.run_dir}" if cfg.run_dir else "not saved (--no-save)"
         print(f"proxrl train: {cfg.algo} on {cfg.env}, {_describe_steps(cfg)}; {where}", flush=True)
         tracker = None
@@ -526,16 +543,17 @@ def _last(result: Any) -> dict[str, float]:
 
 
 def _eval(args: EvalArgs) -> int:
-    from proxrl.evaluate import evaluate
-
     run = _existing_folder("run_dir", args.run_dir, "the folder of a run written by proxrl train")
     _int_in("episodes", args.episodes, 1, MAX_EVAL_EPISODES)
     _int_in("num_envs", args.num_envs, 1, MAX_EVAL_ENVS)
     _int_in("seed", args.seed, 0, INT32_MAX)  # Gymnasium's seeds are >= 0
     _int_in("video_episodes", args.video_episodes, 1, args.episodes)
-    import_modules(args.imports, "import")
     if not (run / "checkpoints").is_dir():
         raise ConfigError("run_dir", args.run_dir, "must be a run directory written by proxrl train (no checkpoints/)")
+    _jax_entry()
+    import_modules(args.imports, "import")
+    from proxrl.evaluate import evaluate
+
     returns, video = evaluate(
         Path(args.run_dir),
         args.episodes,
@@ -785,10 +803,10 @@ def integer_valued_floats(cls: type, argv: list[str]) -> list[str]:
 
 
 def _command(argv: list[str]) -> int:
-    """Parse ``argv`` (tyro: a usage error exits with status 2) and run the command."""
-    from proxrl._jax_setup import configure_jax
+    """Parse ``argv`` (tyro: a usage error exits with status 2) and run the command.
 
-    configure_jax()  # the command line is an entry point: it may set JAX's global options
+    Nothing here imports JAX, Flax, Optax, Gymnasium or MuJoCo before the arguments are parsed: ``--help``
+    and a usage error answer without them (tests/test_startup.py); the commands import what they use."""
     moved = moved_flag(argv)
     if moved is not None:
         print(f"proxrl: error: {moved}", file=sys.stderr)
@@ -808,6 +826,8 @@ def _command(argv: list[str]) -> int:
         if isinstance(cmd, TrainArgs):
             return _train(cmd)
         if isinstance(cmd, ResumeArgs):
+            _existing_folder("run_dir", cmd.run_dir, "the folder of a run written by proxrl train")
+            _jax_entry()
             import_modules(cmd.imports, "import")
             return _train(None, cmd)
         if isinstance(cmd, ReproduceArgs):

@@ -6,7 +6,7 @@ from __future__ import annotations
 import difflib
 from typing import Any
 
-__all__ = ["ConfigError", "ProxrlError", "closest"]
+__all__ = ["ConfigError", "ProxrlError", "StopNow", "closest"]
 
 
 class ProxrlError(Exception):
@@ -30,3 +30,10 @@ def closest(name: str, options: list[str] | tuple[str, ...]) -> str:
     """Return ' (did you mean X?)' for the closest option to ``name``, or ''."""
     match = difflib.get_close_matches(name, list(options), n=1, cutoff=0.5)
     return f" (did you mean {match[0]!r}?)" if match else ""
+
+
+class StopNow(KeyboardInterrupt):
+    """A second SIGINT/SIGTERM: the run stopped at once, without finishing its iteration; the last
+    checkpoint on disk is kept (and nothing after it was written). A ``KeyboardInterrupt``, raised by
+    :class:`proxrl.loop.StopOnSignal` (and importable from :mod:`proxrl.loop`); it lives in this leaf
+    module so that the command line can catch it without importing the training loop (and JAX)."""

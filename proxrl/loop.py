@@ -47,6 +47,7 @@ from proxrl.checkpoint import (
     storage_error,
 )
 from proxrl.config import TrainConfig, to_dict
+from proxrl.errors import StopNow
 from proxrl.logger import RunLogger
 from proxrl.progress import Progress
 from proxrl.provenance import machine
@@ -109,11 +110,6 @@ class RolloutSource(Protocol):
     def timing(self) -> DeviceTiming | None:
         """How the compiled calls spent their time (on-device sources), else None."""
         ...
-
-
-class StopNow(KeyboardInterrupt):
-    """A second SIGINT/SIGTERM: the run stopped at once, without finishing its iteration; the last
-    checkpoint on disk is kept (and nothing after it was written). A ``KeyboardInterrupt``."""
 
 
 class StopOnSignal:
