@@ -112,10 +112,24 @@ def build_learner(
         num_epochs=epochs,
         num_minibatches=minibatches,
     )
-    key = jax.random.PRNGKey(cfg.seed)
-    k_init, k_learner = jax.random.split(key)
-    params = model.init(k_init)
-    dummy_obs = jnp.zeros((cfg.minibatch_size, obs_dim), jnp.float32)
-    cstates = constraints.init(params, model.outputs, dummy_obs)
-    learner = Learner(params, tx.init(params), cstates, k_learner, jnp.zeros((), jnp.int32))
+    learner = _initial_learner(model, constraints, tx, cfg.minibatch_size, obs_dim)(jax.random.PRNGKey(cfg.seed))
     return model, ctx, learner
+
+
+def _initial_learner(model: Any, constraints: px.ConstraintSet, tx: Any, batch: int, obs_dim: int) -> Any:
+    """``key -> Learner``: the initial parameters, optimizer state and constraint states, as one jitted call.
+
+    Op by op (Flax's ``init``, each orthogonal initialiser, Optax's ``init``, the constraints' anchors) this
+    was some 60 small programs, each traced, lowered and dispatched in every process (the persistent cache
+    saves only their XLA compile): 2.3 s of a warm start on the loaded 2-core machine, against 1.1 s as one
+    program (issue 36). The same operations give the same bits: every golden run's initial state (its tree,
+    dtypes and bytes) was compared with the op-by-op one, and tests/test_golden.py checks the runs."""
+
+    def init(key: jax.Array) -> Learner:
+        k_init, k_learner = jax.random.split(key)
+        params = model.init(k_init)
+        dummy_obs = jnp.zeros((batch, obs_dim), jnp.float32)
+        cstates = constraints.init(params, model.outputs, dummy_obs)
+        return Learner(params, tx.init(params), cstates, k_learner, jnp.zeros((), jnp.int32))
+
+    return jax.jit(init)

@@ -42,7 +42,9 @@ def _run(cache: Path) -> dict[str, int]:
 def test_second_identical_run_compiles_nothing(tmp_path):
     """The first process compiles and fills the cache; the second takes every executable from it."""
     first = _run(tmp_path / "cache")
-    assert first["requests"] > 10 and first["hits"] == 0, first
+    # the learner's initial state, the policy call, the update and a few key and noise ops (8 since the initial
+    # state is one program, issue 36; some 60 before)
+    assert first["requests"] >= 4 and first["hits"] == 0, first
     second = _run(tmp_path / "cache")
     assert second["requests"] == first["requests"] and second["hits"] == second["requests"], (first, second)
 
