@@ -211,11 +211,19 @@ class _Worker:
         theirs.close()
         self.conn = Connection(ours.detach())
         self._pending = 0  # requests sent whose answer has not been read yet
+        self._ready = True  # the first request is sent before the worker is waited for
         self.send(pickle.dumps((env_id, hi - lo, kwargs)))  # answered by "ready"
+        self._ready = False
         self._closed = False
 
     def wait_ready(self) -> None:
-        self.reply()
+        """Read the worker's answer to its first message ("ready", or the error that stopped it), once.
+
+        The parent does not wait for it after the spawn: the first request does (:meth:`_drain`), so the worker
+        starts Python, imports MuJoCo and builds its envs while the parent builds and compiles the learner."""
+        if not self._ready:
+            self._ready = True
+            self.reply()
 
     def _answer(self) -> bytes:
         try:
@@ -246,6 +254,7 @@ class _Worker:
         return self.reply()
 
     def _drain(self) -> None:
+        self.wait_ready()  # its answer is the worker's first: read, never dropped
         while self._pending > 0:
             self._answer()
 
@@ -328,8 +337,7 @@ class ProcessVectorEnv(gym.vector.VectorEnv):
         try:
             for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True):
                 self.workers.append(_Worker(env_id, lo, hi, obs_dim, act_dim, kwargs))
-            for w in self.workers:
-                w.wait_ready()
+            # not waited for here: the first request to a worker waits for it (_Worker.wait_ready)
         except BaseException:
             self.close()
             raise

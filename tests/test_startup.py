@@ -1,5 +1,5 @@
 """Start-up (issue 36): the command line answers ``--help`` and argument errors without importing JAX and
-the other heavy packages.
+the other heavy packages, and the env workers start while the trainer goes on.
 
 Each check runs in a fresh interpreter (what a user's ``proxrl ...`` is) and reads ``sys.modules`` after the
 command has answered.
@@ -102,3 +102,31 @@ def test_stop_now_is_one_class():
 
     assert proxrl.loop.StopNow is proxrl.errors.StopNow
     assert issubclass(proxrl.errors.StopNow, KeyboardInterrupt)
+
+
+def test_env_workers_start_while_the_parent_goes_on():
+    """ProcessVectorEnv returns without waiting for its workers to start (they import MuJoCo and build their envs
+    while the trainer builds its learner); the first request waits for them, and a worker that died before it
+    answered is named then."""
+    import signal
+
+    import numpy as np
+
+    from proxrl.env_workers import EnvWorkerError, ProcessVectorEnv
+
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    try:
+        assert envs.workers[0]._ready is False  # not waited for yet
+        obs, _ = envs.reset(seed=0)
+        assert obs.shape == (4, 11) and envs.workers[0]._ready
+        assert envs.step(np.zeros((4, 3), np.float32))[0].shape == (4, 11)
+    finally:
+        envs.close()
+    envs = ProcessVectorEnv("Hopper-v5", 4, 2)
+    try:
+        os.kill(envs.workers[0].proc.pid, signal.SIGKILL)
+        envs.workers[0].proc.wait()
+        with pytest.raises(EnvWorkerError, match="env worker for envs 2-3 of Hopper-v5 exited"):
+            envs.reset(seed=0)
+    finally:
+        envs.close()
