@@ -8,6 +8,7 @@ import gc
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -17,9 +18,7 @@ from proxrl.config import ConfigError, TrainConfig
 from proxrl.envs import Normalizer
 from proxrl.errors import ProxrlError
 from proxrl.nets import ActorCritic
-from proxrl.onpolicy import Learner
-from proxrl.policy import Policy
-from proxrl.train import load_run
+from proxrl.policy import Policy, load
 
 __all__ = ["evaluate", "run_episodes", "RenderUnavailable"]
 
@@ -86,12 +85,15 @@ def evaluate(
     if video and num_envs > 1:
         raise ConfigError("num_envs", num_envs, "must be 1 with --video (videos are recorded from one env)")
     configure_jax()
-    cfg, model, learner, normalizer, _ = load_run(run_dir)
+    # what predicting needs only (proxrl.load): the network, its parameters and the normaliser; the whole
+    # learner (proxrl.train.load_run: optimizer, constraints, a probed vector env) took a second more to start
+    loaded = load(run_dir, seed)
+    cfg, model, params, normalizer = loaded.config, loaded.model, loaded.params, loaded.normalizer
     if num_envs > 1:
-        return _evaluate_vector(cfg, model, learner, normalizer, episodes, seed, num_envs, deterministic), None
+        return _evaluate_vector(cfg, model, params, normalizer, episodes, seed, num_envs, deterministic), None
     # render_mode only when a video is wanted: an env whose constructor takes no render_mode still evaluates
     env = gym.make(cfg.env, **cfg.env_kwargs, **({"render_mode": "rgb_array"} if video else {}))
-    policy = Policy(cfg, model, learner.params, normalizer, env.observation_space, env.action_space, seed)
+    policy = Policy(cfg, model, params, normalizer, env.observation_space, env.action_space, seed)
     video_dir = None
     if video:
         _check_render(env, cfg.env, seed)
@@ -126,7 +128,7 @@ def run_episodes(
 def _evaluate_vector(
     cfg: TrainConfig,
     model: ActorCritic,
-    learner: Learner,
+    params: Any,
     normalizer: Normalizer,
     episodes: int,
     seed: int,
@@ -141,7 +143,7 @@ def _evaluate_vector(
         **cfg.env_kwargs,
     )
     space = envs.single_observation_space, envs.single_action_space
-    policy = Policy(cfg, model, learner.params, normalizer, *space, seed)
+    policy = Policy(cfg, model, params, normalizer, *space, seed)
     target = np.array([episodes // n + (i < episodes % n) for i in range(n)])
     counts, totals, returns = np.zeros(n, int), np.zeros(n), []
     obs, _ = envs.reset(seed=seed)

@@ -143,7 +143,10 @@ def load(run_dir: Path | str, seed: int = 0) -> Policy:
         env.close()
     check_spaces_match(path, ck["meta"], {"obs_space": str(obs_space), "act_space": str(act_space)})
     model = make_model(cfg.policy, obs_space, act_space)
-    params = restore_learner(model.init(jax.random.PRNGKey(0)), ck["learner"]["params"], path)
+    # the template's shapes and dtypes only: computing Flax's init op by op cost a second of the start
+    shapes = jax.eval_shape(model.init, jax.random.PRNGKey(0))
+    template = jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+    params = restore_learner(template, ck["learner"]["params"], path)
     normalizer = Normalizer(model.obs_dim, **normalizer_settings(cfg))
     normalizer.load_state_dict(ck["normalizer"])
     return Policy(cfg, model, params, normalizer, obs_space, act_space, seed)

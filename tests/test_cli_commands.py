@@ -38,7 +38,7 @@ def cli(monkeypatch, capsys, tmp_path):
         (proxrl.train, "train"),
         (proxrl.runsets.sweep, "run_units"),
         (proxrl.runsets.reproduce, "run_units"),
-        (proxrl.evaluate, "load_run"),
+        (proxrl.evaluate, "load"),
     ):
         monkeypatch.setattr(*target, _reached)
     monkeypatch.chdir(tmp_path)
