@@ -2,6 +2,7 @@
 
     .venv/bin/python experiments/power.py                 # writes results/primary/POWER.md and power.csv
     .venv/bin/python experiments/power.py --sims 300      # quicker, noisier (the committed file used the default)
+    .venv/bin/python experiments/power.py --equivalence-only  # rewrite sections 1 and 3 only (no simulation)
 
 For each task and each primary measure (final return, final entropy, largest drawdown of the smoothed return;
 experiments/primary.py) it reads every committed 1M-step PC-PPO/PPO pairing of that task, takes the per-seed
@@ -17,8 +18,13 @@ task's pairings: the conservative choice). Then:
   rule's smallest p, 1 / 100,001, cannot pass), BCa 2,000 resamples (the rule 10,000).
 * power at the planned seeds (PRIMARY.md) for the smallest effect of interest, with and without the
   two-look O'Brien-Fleming design, and the expected number of seeds under it;
-* the equivalence margin reachable with 80% power at the planned seeds when the true difference is 0 (TOST at
-  0.05 / 6), and the seeds ±10% of the tuned PPO's return would need.
+* the equivalence margin reachable with 80% power when the true difference is 0, at the level TOST is read at
+  (PRIMARY.md's amendment of 2026-12-22: once per claim, at the look at which its task's runs stop, at
+  0.1 x 0.05 / 6 at looks 1 and 2 and 0.8 x 0.05 / 6 at look 3, on the seeds of that look), with the unamended
+  0.05 / 6 at all the seeds beside it, and the seeds ±10% of the tuned PPO's return would need at look 3's level.
+
+``--equivalence-only`` rewrites the header and section 3 (no simulation) and keeps sections 1 and 2 and
+power_claims.csv as the last full run wrote them (a full run takes about 15 minutes on the 2-core machine).
 """
 
 from __future__ import annotations
@@ -32,7 +38,7 @@ import numpy as np
 from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from primary import CLAIMS, ENVS, FAMILY, TASKS, measures  # noqa: E402
+from primary import ALPHA_EQ_FINAL, ALPHA_EQ_INTERIM, CLAIMS, ENVS, FAMILY, TASKS, measures  # noqa: E402
 
 from proxrl.analysis import bca_ci, sign_flip_test  # noqa: E402
 
@@ -195,18 +201,111 @@ def tost_n(sd: float, margin: float, alpha: float = ALPHA_B, power: float = POWE
     return 20000
 
 
+def section2(sizing: dict, base: dict, bounds: list[float], sims: int, out: Path) -> list[str]:
+    """Section 2 of POWER.md (the simulations; writes power_claims.csv): seeds needed and power at the planned
+    seeds, per claim."""
+    lines = [
+        "",
+        "## 2. Seeds needed and power at the planned seeds",
+        "",
+        "| task | claim | SESOI | sizing SD | d = SESOI/SD | n for 80% (t-test) | n for 80% (the rule) | "
+        "power of the rule at planned n (one look) | group-sequential: power, stopped at look 1, expected n | "
+        "group-sequential, no effect: expected n | effect with 80% power at planned n (rule, one look) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    out_rows = []
+    seed = 0
+    for task, cid, measure, direction in FAMILY:
+        sd, _ = sizing[task][measure]
+        sesoi = ENTROPY_SESOI if measure == "final_entropy" else 0.1 * base[task]
+        d = sesoi / sd
+        nt = n_t(d)
+        # the rule's n: search upward from the t-test's n in steps (the rule is never more powerful)
+        n_rule, pw = None, 0.0
+        for n in sorted({nt, nt + 2, nt + 4, nt + 7, nt + 10, nt + 15, nt + 25, nt + 40}):
+            seed += 1
+            pw = rule_power(sd, sesoi, n, direction, sims, seed)
+            if pw >= POWER:
+                n_rule = n
+                break
+        npl = PLANNED[task]
+        seed += 1
+        p_pl = rule_power(sd, sesoi, npl, direction, sims, seed)
+        seed += 1
+        g_pw, g_stop, g_n = gsd_power(sd, sesoi, npl, direction, sims, seed, bounds)
+        seed += 1
+        _, _, g_n0 = gsd_power(sd, 0.0, npl, direction, sims, seed, bounds)
+        # the effect the rule detects with 80% power at the planned n (t approximation, checked by simulation)
+        eff = sd * (stats.t.ppf(1 - ALPHA_B / 2, npl - 1) + stats.t.ppf(POWER, npl - 1)) / np.sqrt(npl)
+        seed += 1
+        p_eff = rule_power(sd, eff, npl, direction, sims, seed)
+        dig = 2 if measure == "final_entropy" else 0
+        claim = {"a": "(a) stability: drawdown lower", "b": "(b) final return higher", "c": "(c) final entropy higher"}[
+            cid
+        ]
+        lines.append(
+            f"| {ENVS[task]} | {claim} | {sesoi:.{dig}f} | {sd:.{dig}f} | {d:.2f} | {nt} | "
+            f"{n_rule if n_rule else f'> {nt + 40}'}{'' if n_rule else f' ({pw:.2f} at {nt + 40})'} | "
+            f"{p_pl:.2f} | {g_pw:.2f}, {g_stop:.2f}, {g_n:.0f} | {g_n0:.0f} | "
+            f"{eff:.{dig}f} (simulated power {p_eff:.2f}) |"
+        )
+        out_rows.append(
+            [task, cid, measure, sesoi, sd, d, nt, n_rule or "", npl, p_pl, g_pw, g_stop, g_n, g_n0, eff, p_eff]
+        )
+        print(lines[-1], flush=True)
+    with open(out / "power_claims.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            [
+                "task",
+                "claim",
+                "measure",
+                "sesoi",
+                "sizing_sd",
+                "d",
+                "n_t",
+                "n_rule",
+                "n_planned",
+                "power_planned",
+                "power_gsd",
+                "stop_look1",
+                "expected_n_gsd",
+                "expected_n_gsd_null",
+                "effect_80",
+                "power_effect_80",
+            ]
+        )
+        w.writerows([[f"{x:.6g}" if isinstance(x, float) else x for x in r] for r in out_rows])
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sims", type=int, default=1000)
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument(
+        "--equivalence-only",
+        action="store_true",
+        help="rewrite the header and section 3 of OUT/POWER.md and keep its sections 1 and 2 as they are",
+    )
     args = ap.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    kept = None
+    if args.equivalence_only:
+        import re
+
+        old = (args.out / "POWER.md").read_text()
+        args.sims = int(re.search(r"power\.py --sims (\d+)`", old).group(1))
+        kept = old[old.index("## 1. ") : old.index("## 3. ")].rstrip("\n").split("\n")
     bounds = obf_bounds(ALPHA_B)
     lines = [
         "# Power analysis of the primary family (issue 35)",
         "",
         f"Command: `.venv/bin/python experiments/power.py --sims {args.sims}` (experiments/power.py; the measures are "
-        "experiments/primary.py's). Written before any run of the primary study: see experiments/PRIMARY.md. "
+        "experiments/primary.py's); section 3 as amended on 2026-12-22 (PRIMARY.md, Amendments), rewritten by "
+        "`experiments/power.py --equivalence-only`, which reruns no simulation and leaves sections 1 and 2 as they "
+        "were. "
+        "Written before any run of the primary study: see experiments/PRIMARY.md. "
         f"Family: {M} claims (3 per task), Holm over exactly them; the strictest Holm step is 0.05 / {M} = "
         f"{ALPHA_B:.4f}, so every power below is for that level (a lower bound: later Holm steps are looser). "
         "Differences are PC-PPO minus PPO, paired by seed.",
@@ -257,97 +356,49 @@ def main() -> None:
         f"shares of them (O'Brien-Fleming spending at level {ALPHA_B:.4f}: nominal sign-flip p thresholds "
         + ", ".join(f"{b:.5f}" for b in bounds)
         + "; non-binding futility stop at an interim look when the mean difference is not on the claimed side).",
-        "",
-        "## 2. Seeds needed and power at the planned seeds",
-        "",
-        "| task | claim | SESOI | sizing SD | d = SESOI/SD | n for 80% (t-test) | n for 80% (the rule) | "
-        "power of the rule at planned n (one look) | group-sequential: power, stopped at look 1, expected n | "
-        "group-sequential, no effect: expected n | effect with 80% power at planned n (rule, one look) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    out_rows = []
-    seed = 0
-    for task, cid, measure, direction in FAMILY:
-        sd, _ = sizing[task][measure]
-        sesoi = ENTROPY_SESOI if measure == "final_entropy" else 0.1 * base[task]
-        d = sesoi / sd
-        nt = n_t(d)
-        # the rule's n: search upward from the t-test's n in steps (the rule is never more powerful)
-        n_rule, pw = None, 0.0
-        for n in sorted({nt, nt + 2, nt + 4, nt + 7, nt + 10, nt + 15, nt + 25, nt + 40}):
-            seed += 1
-            pw = rule_power(sd, sesoi, n, direction, args.sims, seed)
-            if pw >= POWER:
-                n_rule = n
-                break
-        npl = PLANNED[task]
-        seed += 1
-        p_pl = rule_power(sd, sesoi, npl, direction, args.sims, seed)
-        seed += 1
-        g_pw, g_stop, g_n = gsd_power(sd, sesoi, npl, direction, args.sims, seed, bounds)
-        seed += 1
-        _, _, g_n0 = gsd_power(sd, 0.0, npl, direction, args.sims, seed, bounds)
-        # the effect the rule detects with 80% power at the planned n (t approximation, checked by simulation)
-        eff = sd * (stats.t.ppf(1 - ALPHA_B / 2, npl - 1) + stats.t.ppf(POWER, npl - 1)) / np.sqrt(npl)
-        seed += 1
-        p_eff = rule_power(sd, eff, npl, direction, args.sims, seed)
-        dig = 2 if measure == "final_entropy" else 0
-        claim = {"a": "(a) stability: drawdown lower", "b": "(b) final return higher", "c": "(c) final entropy higher"}[
-            cid
-        ]
-        lines.append(
-            f"| {ENVS[task]} | {claim} | {sesoi:.{dig}f} | {sd:.{dig}f} | {d:.2f} | {nt} | "
-            f"{n_rule if n_rule else f'> {nt + 40}'}{'' if n_rule else f' ({pw:.2f} at {nt + 40})'} | "
-            f"{p_pl:.2f} | {g_pw:.2f}, {g_stop:.2f}, {g_n:.0f} | {g_n0:.0f} | "
-            f"{eff:.{dig}f} (simulated power {p_eff:.2f}) |"
-        )
-        out_rows.append(
-            [task, cid, measure, sesoi, sd, d, nt, n_rule or "", npl, p_pl, g_pw, g_stop, g_n, g_n0, eff, p_eff]
-        )
-        print(lines[-1], flush=True)
-    with open(args.out / "power_claims.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            [
-                "task",
-                "claim",
-                "measure",
-                "sesoi",
-                "sizing_sd",
-                "d",
-                "n_t",
-                "n_rule",
-                "n_planned",
-                "power_planned",
-                "power_gsd",
-                "stop_look1",
-                "expected_n_gsd",
-                "expected_n_gsd_null",
-                "effect_80",
-                "power_effect_80",
-            ]
-        )
-        w.writerows([[f"{x:.6g}" if isinstance(x, float) else x for x in r] for r in out_rows])
+    if kept is None:
+        lines += section2(sizing, base, bounds, args.sims, args.out)
+    else:  # sections 1 and 2 as the last full run wrote them (section 1's thresholds come from a randomised
+        # integration, so a rerun may move their last digit)
+        lines = [*lines[: lines.index("## 1. The committed variances")], *kept]
 
     lines += [
         "",
         "## 3. Equivalence",
         "",
-        f"TOST at 0.05 / {M} (each no-difference reading of the family), 80% power when the true difference is 0.",
+        "TOST is read once per claim that is neither holds nor contradicted, at the look at which its task's runs "
+        "stop, on the seeds of that look, at a level pre-allocated by look (PRIMARY.md, amendment of 2026-12-22): "
+        f"0.1 x 0.05 / {M} = {ALPHA_EQ_INTERIM:.6f} at look 1 and at look 2, 0.8 x 0.05 / {M} = "
+        f"{ALPHA_EQ_FINAL:.6f} at look 3 (the three sum to 0.05 / {M}; by the union bound the family's chance of any "
+        'false "equivalent" stays <= 0.05 whatever the stopping). Each margin below is the one TOST reaches with '
+        "80% power when the true difference is 0 (t approximation). **The study's reachable margin is the look-3 "
+        f"column, at level {ALPHA_EQ_FINAL:.6f} on all the planned seeds**; the unamended level 0.05 / {M} is beside "
+        "it for comparison, and the interim columns show why the early looks get little of the level: at a third or "
+        "two thirds of the seeds the margin is wide at any level.",
         "",
-        "| task | measure | sizing SD | margin reachable at planned n | as % of the tuned PPO's return | "
-        "seeds for ±10% (return) or ±0.5 nats (entropy) |",
-        "|---|---|---|---|---|---|",
+        f"| task | measure | sizing SD | margin at look 3 ({ALPHA_EQ_FINAL:.6f}, all seeds) | as % of the tuned "
+        f"PPO's return | at 0.05 / {M}, all seeds (unamended) | look-3 cost | look 2 ({ALPHA_EQ_INTERIM:.6f}, 2/3 "
+        f"of the seeds) | look 1 ({ALPHA_EQ_INTERIM:.6f}, 1/3) | seeds for ±10% (return) or ±0.5 nats "
+        "(entropy) at look 3's level |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in TASKS:
         for _, measure, _ in CLAIMS:
             sd, _ = sizing[task][measure]
             npl = PLANNED[task]
-            mg = tost_margin(sd, npl)
+            mg = tost_margin(sd, npl, ALPHA_EQ_FINAL)
+            mg_b = tost_margin(sd, npl, ALPHA_B)
+            m2 = tost_margin(sd, 2 * npl // LOOKS, ALPHA_EQ_INTERIM)
+            m1 = tost_margin(sd, npl // LOOKS, ALPHA_EQ_INTERIM)
             want = ENTROPY_SESOI if measure == "final_entropy" else 0.1 * base[task]
-            pct = "" if measure == "final_entropy" else f"{100 * mg / base[task]:.0f}%"
+            pct = "" if measure == "final_entropy" else f"{100 * mg / base[task]:.1f}%"
             dig = 2 if measure == "final_entropy" else 0
-            lines.append(f"| {ENVS[task]} | {measure} | {sd:.{dig}f} | ±{mg:.{dig}f} | {pct} | {tost_n(sd, want)} |")
+            lines.append(
+                f"| {ENVS[task]} | {measure} | {sd:.{dig}f} | ±{mg:.{dig}f} | {pct} | ±{mg_b:.{dig}f} | "
+                f"+{100 * (mg / mg_b - 1):.2f}% | ±{m2:.{dig}f} | ±{m1:.{dig}f} | "
+                f"{tost_n(sd, want, ALPHA_EQ_FINAL)} |"
+            )
     lines += [
         "",
         "Notes. The simulation draws normal differences; the committed differences are not far from normal at 10 "

@@ -396,6 +396,15 @@ def cmd_select2(task: str) -> dict[str, dict]:
 
 EVAL = {"episodes": 20, "seed": 12345, "deterministic": True}  # `proxrl eval RUN --episodes 20 --seed 12345`
 ALPHA = 0.05
+# TOST's levels by look (PRIMARY.md, amendment of 2026-12-22 09:04 UTC). Every claim that ends neither "holds" nor
+# "contradicted" is read with TOST exactly once, at the look at which its task's runs stop, at that look's level.
+# The levels are pre-allocated shares of 0.05 / 6 per claim, so by the union bound over the claims and the looks
+# P(any false "equivalent" in the family) <= 0.05 whatever the stopping rule.
+ALPHA_EQ_CLAIM = ALPHA / len(FAMILY)  # 0.05 / 6: a claim's whole equivalence level, over all looks
+ALPHA_EQ_INTERIM = 0.1 * ALPHA_EQ_CLAIM  # looks 1 and 2 (a third and two thirds of the seeds)
+ALPHA_EQ_FINAL = 0.8 * ALPHA_EQ_CLAIM  # look 3 (all the seeds)
+ALPHA_EQ = (ALPHA_EQ_INTERIM, ALPHA_EQ_INTERIM, ALPHA_EQ_FINAL)  # by look; sums to ALPHA_EQ_CLAIM
+assert len(ALPHA_EQ) == LOOKS
 
 
 def cmd_collect_final(task: str, look: int, sweeps: Path) -> list[str]:
@@ -452,7 +461,7 @@ def obf_bounds(level: float, looks: int) -> tuple[float, ...]:
 
 
 def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict[tuple[str, str], float]) -> dict:
-    """The group-sequential graphical Holm of PRIMARY.md over the six claims.
+    """The group-sequential graphical Holm of PRIMARY.md over the six claims, with its amended TOST reading.
 
     ``diffs[(task, claim id)]``: the per-seed differences PC-PPO minus PPO at each look taken so far (cumulative);
     ``sesoi``: the equivalence margin of each claim. Each claim starts at level 0.05 / 6. A claim is decided at the
@@ -460,7 +469,14 @@ def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict
     that look's O'Brien-Fleming threshold for the claim's current level (``power.obf_bounds``). A decided claim's
     level goes, in equal shares, to the claims still open, and the search repeats until nothing changes. An open
     claim whose mean difference is not on the paper's side at an interim look is stopped for futility
-    (non-binding). At the last look, an open claim is equivalent if TOST < 0.05 / 6 against its margin."""
+    (non-binding): that ends its efficacy reading.
+
+    TOST (PRIMARY.md, amendment of 2026-12-22): a task's runs stop at the last look taken when none of its claims
+    is still open there, or at the design's last look. Then, and only then, each of its claims that is neither
+    holds nor contradicted is read with TOST once, on the cumulative seeds of that look (the seeds at hand), at
+    that look's level ``ALPHA_EQ[look - 1]``: "equivalent" when p < the level. Before its task stops, a claim
+    stopped for futility stays "inconclusive (stopped for futility)" with its TOST pending. The look at which a
+    task stops is where its blocks end: no block runs after it, so a stopped task's reading never changes."""
     from proxrl.analysis import tost, verdict
 
     direction = {cid: d for cid, _, d in CLAIMS}
@@ -492,11 +508,28 @@ def family_decisions(diffs: dict[tuple[str, str], list[np.ndarray]], sesoi: dict
         for k in still:
             level[k] += level[key] / len(still)
     out = {**reads, **decided}
-    for key, r in out.items():
-        if r["verdict"] == "open" and len(diffs[key]) == LOOKS:
-            d = diffs[key][-1]
+    for task in {key[0] for key in out}:
+        keys = [key for key in out if key[0] == task]
+        taken = {len(diffs[key]) for key in keys}
+        if len(taken) != 1:
+            raise ValueError(f"{task}: its claims have different numbers of looks ({sorted(taken)})")
+        stop = taken.pop()
+        if stop > LOOKS:
+            raise ValueError(f"{task}: {stop} looks, the design has {LOOKS}")
+        if stop < LOOKS and any(out[key]["verdict"] == "open" for key in keys):
+            continue  # the task's runs go on: no TOST yet (a futility-stopped claim's is read at the task's stop)
+        for key in keys:
+            r = out[key]
+            r["stop_look"] = stop
+            if r["verdict"] in ("holds", "contradicted"):
+                continue
+            d = diffs[key][stop - 1]
+            r["tost_look"], r["tost_level"], r["tost_seeds"] = stop, ALPHA_EQ[stop - 1], len(d)
             r["p_tost"] = tost(d, np.zeros_like(d), sesoi[key])
-            r["verdict"] = "equivalent" if r["p_tost"] < ALPHA / len(FAMILY) else "inconclusive"
+            if r["p_tost"] < r["tost_level"]:
+                r["verdict"] = "equivalent"
+            elif r["verdict"] == "open":
+                r["verdict"] = "inconclusive"
     return out
 
 
@@ -522,26 +555,45 @@ def cmd_report(out: Path | None = None) -> list[str]:
         "# The primary family (issue 35): verdicts at the looks taken",
         "",
         "Command: `.venv/bin/python experiments/primary.py report`. Plan: experiments/PRIMARY.md (the rule, Holm "
-        "over the six claims in its group-sequential form, the O'Brien-Fleming thresholds, futility, TOST at "
-        "0.05/6). Differences PC-PPO minus PPO, paired by seed.",
+        "over the six claims in its group-sequential form, the O'Brien-Fleming thresholds, futility) and its "
+        "amendment of 2026-12-22 on TOST: every claim that is neither holds nor contradicted is read with TOST once, "
+        "at the look at which its task's runs stop, on the seeds at hand, at level "
+        f"{ALPHA_EQ_INTERIM:.3g} (0.1 x 0.05/6) at look 1 or 2 and {ALPHA_EQ_FINAL:.3g} (0.8 x 0.05/6) at look 3. "
+        "Differences PC-PPO minus PPO, paired by seed; the difference, interval and p are those of the look in the "
+        "look column (the claim's decision, futility stop, or latest look).",
         "",
-        "| task | claim | seeds used | look | difference | 95% interval | sign-flip p | threshold | verdict |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| task | claim | seeds used | look | difference | 95% interval | sign-flip p | threshold | "
+        "TOST p (look, seeds, level) | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for task in TASKS:
         for cid, measure, _ in CLAIMS:
             key = (task, cid)
             if key not in dec:
-                lines.append(f"| {ENVS[task]} | ({cid}) {measure} | 0 | - | - | - | - | - | **pending** |")
+                lines.append(f"| {ENVS[task]} | ({cid}) {measure} | 0 | - | - | - | - | - | - | **pending** |")
                 continue
             r, v = dec[key], dec[key]["v"]
             dig = 2 if measure == "final_entropy" else 0
             word = r["verdict"] if r["verdict"] != "open" else f"open (pending look {r['look'] + 1})"
+            if "p_tost" in r:
+                eq = f"{r['p_tost']:.2g} (look {r['tost_look']}, {r['tost_seeds']}, {r['tost_level']:.3g})"
+            else:
+                eq = "-" if r["verdict"] in ("holds", "contradicted") else "at the task's stop"
             lines.append(
                 f"| {ENVS[task]} | ({cid}) {measure} | {seeds_used[key]} | {r['look']} | {v['diff']:+.{dig}f} | "
-                f"[{v['ci'][0]:.{dig}f}, {v['ci'][1]:.{dig}f}] | {v['p_perm']:.2g} | {r['threshold']:.2g} | "
+                f"[{v['ci'][0]:.{dig}f}, {v['ci'][1]:.{dig}f}] | {v['p_perm']:.2g} | {r['threshold']:.2g} | {eq} | "
                 f"**{word}** |"
             )
+    lines.append("")
+    for task in TASKS:
+        keys = [(task, cid) for cid, _, _ in CLAIMS if (task, cid) in dec]
+        if not keys:
+            lines.append(f"- {ENVS[task]}: no look taken yet.")
+        elif "stop_look" in dec[keys[0]]:
+            lines.append(f"- {ENVS[task]}: the runs stop at look {dec[keys[0]]['stop_look']}; TOST read there.")
+        else:
+            nxt = len(diffs[keys[0]]) + 1
+            lines.append(f"- {ENVS[task]}: a claim is still open, so block {nxt} (look {nxt}) runs.")
     lines += ["", *secondary_lines(out)]
     (out / "REPORT.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))

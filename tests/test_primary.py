@@ -123,11 +123,17 @@ def test_report_reads_the_complete_blocks_only(tmp_path):
     out = tmp_path / "primary"
     first = P.blocks("hopper")[0]
     for s in first:
-        for m, lvl in (("ppo", 2000), ("pc-ppo", 1900)):
+        for m, lvl in (("ppo", 2000), ("pc-ppo", 1500)):
             _fake_run(out / "hopper" / f"{m}_seed{s}.csv", lvl + s)
     assert P.looks_taken("hopper", out) == 1 and P.looks_taken("halfcheetah", out) == 0
     text = "\n".join(P.cmd_report(out))
-    assert "| Hopper-v5 | (b) final_return | 66 | 1 |" in text and "stopped for futility" in text
+    # every Hopper claim is stopped for futility at look 1 (no difference on the paper's side), so its runs stop
+    # there and TOST is read at look 1's level: the return (-475 on every seed, margin ~200) fails it; drawdown and
+    # entropy (0 on every seed) pass it
+    assert "| Hopper-v5 | (b) final_return | 66 | 1 |" in text
+    assert "| 1 (look 1, 66, 0.000833) | **inconclusive (stopped for futility)** |" in text
+    assert text.count("| 0 (look 1, 66, 0.000833) | **equivalent** |") == 2
+    assert "- Hopper-v5: the runs stop at look 1; TOST read there." in text
     assert text.count("**pending**") == 3  # HalfCheetah has no complete block
     assert (
         "Hopper-v5, spread across 66 seeds: IQR ratio" in text and "HalfCheetah-v5, evaluation return: pending" in text
@@ -158,3 +164,105 @@ def test_rest_specs_list_exactly_the_runs_not_committed(tmp_path):
         for c in configurations(r):
             got |= {(P.stage1_stem("ppo", c["ppo.learning_rate"], c["policy.log_std_init"]), s) for s in r["seeds"]}
     assert got == want - done and len(got) == 35 - 5
+
+
+# ---- TOST by look (PRIMARY.md, amendment of 2026-12-22 on futility and equivalence) ------------------------------
+
+
+def _margin_for(d: np.ndarray, p: float) -> float:
+    """The equivalence margin at which TOST of the paired differences ``d`` gives exactly ``p``."""
+    from scipy.optimize import brentq
+
+    from proxrl.analysis import tost
+
+    return brentq(lambda m: tost(d, np.zeros_like(d), m) - p, 1e-9, 1e3, xtol=1e-14, rtol=1e-14)
+
+
+# mean ~0, mixed signs: the interval holds 0, so no look decides them; the sign of the mean sets futility
+_NEAR0 = np.array([0.3, -0.28, 0.25, -0.31, 0.22, -0.2, 0.35, -0.33, 0.18, -0.21, 0.29, -0.27, 0.24, -0.26, 0.3, -0.26])
+
+
+def test_tost_levels_are_pre_allocated_shares_of_a_claims_level():
+    import experiments.primary as P
+
+    claim = 0.05 / 6
+    assert pytest.approx(claim, rel=1e-15) == P.ALPHA_EQ_CLAIM
+    assert pytest.approx((0.1 * claim, 0.1 * claim, 0.8 * claim), rel=1e-15) == P.ALPHA_EQ
+    assert P.ALPHA_EQ[0] == P.ALPHA_EQ[1] == P.ALPHA_EQ_INTERIM and P.ALPHA_EQ[2] == P.ALPHA_EQ_FINAL
+    assert len(P.ALPHA_EQ) == P.LOOKS and sum(P.ALPHA_EQ) == pytest.approx(claim, rel=1e-12)
+
+
+def test_a_task_stopped_at_look_1_reads_tost_there_at_the_interim_level():
+    import experiments.primary as P
+
+    lo = P.ALPHA_EQ_INTERIM
+    # every Hopper claim stopped for futility at look 1 (6 seeds: no sign-flip p below 2/64), so its runs stop there
+    da, db, dc = _NEAR0[:6] + 0.02, _NEAR0[:6] - 0.02, _NEAR0[:6] - 0.05  # (a)'s paper side is below 0
+    up = np.abs(_NEAR0[:6]) + 0.1  # HalfCheetah (b): above 0, not significant at 6 seeds: open, its task goes on
+    diffs = {("hopper", "a"): [da], ("hopper", "b"): [db], ("hopper", "c"): [dc], ("halfcheetah", "b"): [up]}
+    sesoi = {
+        ("hopper", "a"): _margin_for(da, 0.9 * lo),  # below the look's level: equivalent
+        ("hopper", "b"): _margin_for(db, 1.1 * lo),  # just above it: inconclusive ...
+        ("hopper", "c"): _margin_for(dc, 0.9 * P.ALPHA_EQ_FINAL),  # ... and so is this, equivalent only at look 3's
+        ("halfcheetah", "b"): 1e3,
+    }
+    dec = P.family_decisions(diffs, sesoi)
+    for cid in "abc":
+        r = dec[("hopper", cid)]
+        assert r["look"] == 1 and r["stop_look"] == 1 and r["tost_look"] == 1 and r["tost_seeds"] == 6
+        assert r["tost_level"] == lo
+    assert dec[("hopper", "a")]["verdict"] == "equivalent"
+    assert dec[("hopper", "a")]["p_tost"] == pytest.approx(0.9 * lo, rel=1e-6)
+    assert dec[("hopper", "b")]["verdict"] == "inconclusive (stopped for futility)"
+    assert dec[("hopper", "c")]["verdict"] == "inconclusive (stopped for futility)"
+    # HalfCheetah's runs go on: no TOST at an interim look, even with a margin that TOST would pass
+    hc = dec[("halfcheetah", "b")]
+    assert hc["verdict"] == "open" and "p_tost" not in hc and "stop_look" not in hc
+    # the runs stopped: the same data read again give the same single reading
+    again = P.family_decisions(diffs, sesoi)
+    assert {k: (r["verdict"], r.get("p_tost")) for k, r in again.items()} == {
+        k: (r["verdict"], r.get("p_tost")) for k, r in dec.items()
+    }
+
+
+def test_a_futile_claim_of_a_task_that_goes_on_is_read_once_at_look_3_on_all_its_seeds():
+    import experiments.primary as P
+
+    n = [6, 12, 16]
+    wrong = _NEAR0 - 0.03  # (b): mean below 0 at look 1: stopped for futility there
+    near = _NEAR0 + 0.01  # (c): mean above 0 at every look: open to the last look, never decided
+    d_a = _NEAR0 - 0.02  # (a), whose paper side is below 0: mean below 0 at every look: open, never decided
+    full = {("hopper", "a"): d_a, ("hopper", "b"): wrong, ("hopper", "c"): near}
+    sesoi = {
+        ("hopper", "a"): _margin_for(d_a, 0.5 * (P.ALPHA_EQ_FINAL + P.ALPHA_EQ_CLAIM)),  # 0.05/6 would pass it
+        ("hopper", "b"): _margin_for(wrong, 0.9 * P.ALPHA_EQ_FINAL),  # on all 16 seeds, under look 3's level
+        ("hopper", "c"): _margin_for(near, 0.9 * P.ALPHA_EQ_FINAL),
+    }
+    assert all(d_a[:k].mean() < 0 for k in n) and all(near[:k].mean() > 0 for k in n) and wrong[:6].mean() < 0
+    readings: dict = {}
+    for k in (1, 2, 3):  # the report after each look, on the cumulative seeds then at hand
+        dec = P.family_decisions({key: [d[:m] for m in n[:k]] for key, d in full.items()}, sesoi)
+        assert dec[("hopper", "b")]["look"] == 1
+        if k < 3:  # the task goes on: (b) stays stopped for futility, its TOST not read yet
+            assert dec[("hopper", "b")]["verdict"] == "inconclusive (stopped for futility)"
+            assert [r["verdict"] for key, r in dec.items() if key != ("hopper", "b")] == ["open", "open"]
+        for key, r in dec.items():
+            if "p_tost" in r:
+                readings.setdefault(key, []).append((k, r["tost_look"], r["tost_seeds"], r["tost_level"]))
+    # TOST read exactly once per claim, at look 3 (where the task's runs stop), on its 16 seeds, at 0.8 x 0.05/6
+    assert readings == {key: [(3, 3, 16, P.ALPHA_EQ_FINAL)] for key in full}
+    assert dec[("hopper", "b")]["verdict"] == "equivalent"  # futility ended its efficacy reading, not its TOST
+    assert dec[("hopper", "c")]["verdict"] == "equivalent"
+    # TOST p between 0.8 x 0.05/6 and 0.05/6: equivalent under a 0.05/6-only level, not under look 3's
+    assert P.ALPHA_EQ_FINAL < dec[("hopper", "a")]["p_tost"] < P.ALPHA_EQ_CLAIM
+    assert dec[("hopper", "a")]["verdict"] == "inconclusive"
+
+
+def test_family_decisions_refuses_looks_the_design_does_not_have():
+    import experiments.primary as P
+
+    d = _NEAR0[:6]
+    with pytest.raises(ValueError, match="different numbers of looks"):
+        P.family_decisions({("hopper", "a"): [d], ("hopper", "b"): [d, d]}, {("hopper", "a"): 1, ("hopper", "b"): 1})
+    with pytest.raises(ValueError, match="the design has 3"):
+        P.family_decisions({("hopper", "b"): [d] * 4}, {("hopper", "b"): 1.0})
