@@ -826,7 +826,8 @@ def _command(argv: list[str]) -> int:
         if isinstance(cmd, TrainArgs):
             return _train(cmd)
         if isinstance(cmd, ResumeArgs):
-            _existing_folder("run_dir", cmd.run_dir, "the folder of a run written by proxrl train")
+            if str(cmd.run_dir):  # as _resume_point checks it (a blank one gets resume_config's own error)
+                _existing_folder("run_dir", cmd.run_dir, "the folder of a run written by proxrl train")
             _jax_entry()
             import_modules(cmd.imports, "import")
             return _train(None, cmd)
