@@ -76,7 +76,7 @@ test: setup-test
 	$(BIN)/ruff check proxrl tests bench experiments examples
 	$(BIN)/ruff format --check proxrl tests bench experiments examples
 	$(BIN)/mkdocs build --strict --quiet --site-dir $(VENV)/site
-	$(BIN)/pytest -q --durations=15
+	$(BIN)/pytest -q -n logical --maxprocesses=4 --dist loadgroup --durations=15
 
 ## The same checks with XLA's CPU instruction set capped (ISA=AVX2 by default; AVX or SSE4_2 go lower): the suite
 ## must pass on any x86-64 CPU, not only on the one that recorded the golden runs (CONTRIBUTING.md, "Two CPUs").

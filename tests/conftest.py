@@ -24,3 +24,15 @@ def small_config(**changes) -> TrainConfig:
 @pytest.fixture
 def small():
     return small_config
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``slow`` (over about 10 s each) run first, in their usual order, then the rest.
+
+    ``make test`` runs the suite on every CPU with pytest-xdist (``-n logical``, at most 4 workers). A long
+    test started near the end would leave the other workers idle while it finishes, so the long ones are
+    handed out first and the many short ones fill the gaps. The tests that start Ray instances share one
+    xdist group, so they never run at the same time (two Ray instances on a 2-core machine starve each
+    other's health checks); ``--dist loadgroup`` honours the group, and without xdist the marker does nothing.
+    """
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: order kept within each part

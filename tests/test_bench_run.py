@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 BENCH = Path(__file__).resolve().parent.parent / "bench"
 
 
@@ -106,6 +108,7 @@ def test_time_to_return_names_the_runs_that_overlapped():
     assert ttr.method_style("proxrl PPO")[0] == "#1f77b4" and ttr.method_style("SB3 PPO")[1] == "--"
 
 
+@pytest.mark.slow
 def test_proxrl_runner_with_a_run_dir_times_the_loops_writes(tmp_path):
     """bench/proxrl_run.py --run-dir patches proxrl.loop's writers (it broke when the loop moved there)."""
     import subprocess
@@ -165,6 +168,7 @@ def test_peer_venvs_get_pyprojects_mujoco_pin():
     assert '"$venv/bin/pip" install "$@" "$MUJOCO_PIN"' in script.read_text()
 
 
+@pytest.mark.slow
 def test_one_million_times_the_users_command(tmp_path):
     """bench/one_million.py runs ``proxrl train`` and reports its steps and times (here 2 iterations of PPO)."""
     import subprocess

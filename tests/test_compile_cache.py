@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 _RUN = """
 import json
 from jax import monitoring
@@ -39,6 +41,7 @@ def _run(cache: Path) -> dict[str, int]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_second_identical_run_compiles_nothing(tmp_path):
     """The first process compiles and fills the cache; the second takes every executable from it."""
     first = _run(tmp_path / "cache")

@@ -476,6 +476,7 @@ def _probe(imports):
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_importing_proxrl_and_the_core_has_no_side_effects():
     baseline = _probe("")
     assert baseline["loaded"] == []

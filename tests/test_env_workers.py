@@ -139,6 +139,7 @@ def test_workers_exit_when_closed_or_collected():
     assert proc.wait(timeout=10) == 0
 
 
+@pytest.mark.slow
 def test_interrupt_and_resume_with_env_processes_is_bit_identical(tmp_path):
     import jax
 

@@ -54,6 +54,7 @@ def _rows(run: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+@pytest.mark.slow
 def test_runs_are_saved_by_default_and_the_end_says_how_to_eval_resume_and_load(tmp_path):
     p = proxrl("train", "--env", "CartPole-v1", "--algo", "ppo", "--total-steps", "300", *TINY, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -177,6 +178,7 @@ MYMODULE = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_own_env_kwargs_and_statistic_from_the_cli(tmp_path):
     (tmp_path / "myplug.py").write_text(MYMODULE)
     args = ["train", "--env", "myplug:Walk-v0", "--env-kwargs", "size=5", "--algo", "pc-ppo"]
@@ -203,6 +205,7 @@ def test_own_env_kwargs_and_statistic_from_the_cli(tmp_path):
         _no_traceback(p)
 
 
+@pytest.mark.slow
 def test_make_run_ctrl_c_ends_without_make_error_and_again_resumes(tmp_path):
     stamp = tmp_path / "installed"
     stamp.touch()  # newer than pyproject.toml: make's set-up has nothing to do
@@ -265,6 +268,7 @@ def hopper_run(tmp_path_factory) -> Path:
     return run
 
 
+@pytest.mark.slow
 def test_eval_records_several_episodes_with_egl(hopper_run, tmp_path):
     p = proxrl("eval", str(hopper_run), "--episodes", "3", "--num-envs", "2", "--video", cwd=tmp_path)
     assert p.returncode == 2 and "num_envs=2" in p.stderr and "--video" in p.stderr
@@ -279,6 +283,7 @@ def test_eval_records_several_episodes_with_egl(hopper_run, tmp_path):
     assert len(list((hopper_run / "videos").glob("*.mp4"))) == 2
 
 
+@pytest.mark.slow
 def test_one_line_errors_never_tracebacks(hopper_run, tmp_path):
     run = hopper_run
     p = proxrl("plot", str(run), "--column", "episodic_retrun", "--out", str(tmp_path / "p.png"), cwd=tmp_path)

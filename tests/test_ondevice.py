@@ -264,6 +264,7 @@ def hopper_run(tmp_path_factory):
     return cfg, train(cfg)
 
 
+@pytest.mark.slow
 def test_a_jax_backend_run_loads_and_acts_on_gymnasium_hopper(hopper_run):
     """Its checkpoint records Gymnasium's spaces, so proxrl.load and eval work on the real Hopper-v5."""
     cfg, r = hopper_run

@@ -54,6 +54,7 @@ def _run_script(cfg, body):
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ppo", "pc-ppo"])
 def test_interrupt_and_resume_in_a_fresh_process_is_bit_identical(tmp_path, algo):
     straight = train(_hopper(tmp_path / "straight", algo))
@@ -86,6 +87,7 @@ def test_metrics_rows_after_the_last_checkpoint_are_dropped_on_resume(tmp_path):
     assert [int(r["iteration"]) for r in rows] == [1, 2, 3]
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_leaves_a_loadable_checkpoint_and_clean_metrics(tmp_path):
     rng = random.Random(0)
     cfg = _hopper(tmp_path / "r", iterations=12)

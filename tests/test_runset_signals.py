@@ -16,6 +16,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 LINE = re.compile(r"^interrupted: (\d+) of (\d+) trials done, (\d+) checkpointed; rerun the same command to resume$")
 SPEC = """seeds = [0, 1]
@@ -67,6 +69,7 @@ def _wait_for_rows(d: Path, proc: subprocess.Popen, n: int = 1, timeout: float =
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_ctrl_c_on_a_sweep_launches_nothing_more_says_what_is_kept_and_a_rerun_finishes(tmp_path):
     bench = _bench()
     (tmp_path / "spec.toml").write_text(SPEC)

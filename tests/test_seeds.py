@@ -52,6 +52,7 @@ def test_split_seeds_puts_each_env_block_on_its_own_seed():
     np.testing.assert_array_equal(out.last_obs[1], obs[0, E:])
 
 
+@pytest.mark.slow
 def test_each_seed_of_a_group_matches_its_own_single_seed_run():
     group = train(_cfg(num_seeds=2))
     assert [m.config.seed for m in group.members] == [5, 6]
@@ -76,6 +77,7 @@ def test_seeds_of_a_group_differ():
     assert not np.allclose(a, b)
 
 
+@pytest.mark.slow
 def test_group_writes_one_run_dir_per_seed_and_resumes_exactly(tmp_path):
     straight = _cfg(tmp_path / "straight", num_seeds=2, iterations=4)
     train(straight)

@@ -97,6 +97,7 @@ def _check_sweep(out, trials=4):
     assert rows[0]["final_iqm"] >= rows[1]["final_iqm"]
 
 
+@pytest.mark.slow
 def test_local_sweep_and_summarize(tmp_path, capsys):
     spec = tmp_path / "tiny.toml"
     spec.write_text(SPEC)
@@ -109,6 +110,8 @@ def test_local_sweep_and_summarize(tmp_path, capsys):
     assert "pc-ppo" in capsys.readouterr().out
 
 
+@pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray instance at a time (conftest.py)
 def test_ray_sweep_on_a_local_loopback_instance(tmp_path):
     pytest.importorskip("ray.tune")
     spec = tmp_path / "tiny.toml"

@@ -18,6 +18,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow
 def test_cleanrl_example_runs_and_logs(tmp_path):
     cmd = [sys.executable, str(ROOT / "examples" / "cleanrl_pc_ppo.py"), "--env-id", "Pendulum-v1"]
     cmd += ["--total-timesteps", "512", "--num-steps", "64", "--num-envs", "1", "--num-minibatches", "4"]

@@ -65,6 +65,7 @@ def _shifted_copy(src, dst, by):
         w.writerows(rows)
 
 
+@pytest.mark.slow
 def test_run_select_final_on_a_tiny_task(tmp_path):
     """Tuning sweeps run and land as CSVs; select picks per method and writes a [[configs]] spec; final runs it."""
     specs = []

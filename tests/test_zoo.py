@@ -28,6 +28,7 @@ def _python(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_the_zoo_trains_and_enjoys_pcppo(tmp_path):
     small = ["--hyperparams", "n_envs:2", "n_steps:256", "n_epochs:1", "batch_size:128"]
     argv = ["--algo", "pcppo", "--env", "CartPole-v1", "-f", "logs", "--seed", "0"]
