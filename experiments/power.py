@@ -138,7 +138,7 @@ def obf_bounds(alpha: float, looks: int = LOOKS) -> list[float]:
     """Two-sided nominal p thresholds of a ``looks``-look group-sequential design at equal information fractions
     k / looks, with the Lan-DeMets O'Brien-Fleming spending function alpha(t) = 2 - 2 Phi(z_{1-alpha/2} / sqrt(t)):
     look k's critical |z| is set so that P(cross by look k) under H0 = alpha(t_k) (Brownian-motion correlations
-    sqrt(t_i / t_j))."""
+    sqrt(t_i / t_j)). Deterministic: the normal integrals use a fixed seed."""
     from itertools import product
 
     z = stats.norm.ppf(1 - alpha / 2)
@@ -147,7 +147,10 @@ def obf_bounds(alpha: float, looks: int = LOOKS) -> list[float]:
     for k, t in enumerate(ts):
         spent = 2 - 2 * stats.norm.cdf(z / np.sqrt(t))
         cov = np.array([[np.sqrt(min(a, b) / max(a, b)) for b in ts[: k + 1]] for a in ts[: k + 1]])
-        mvn = stats.multivariate_normal(np.zeros(k + 1), cov)
+        # Genz's integration is randomised: a fixed seed makes the thresholds the same in every run (PRIMARY.md,
+        # amendment of 2026-12-22 09:40 UTC); its error at scipy's default abseps 1e-5 moves look 3's threshold by
+        # 7e-6 from the converged value (0.0078768 against 0.0078702 at 1e-9)
+        mvn = stats.multivariate_normal(np.zeros(k + 1), cov, seed=0)
 
         def cross(c: float, mvn=mvn, k=k) -> float:  # P(|Z_i| > c_i for some i <= k) under H0
             cs = [*crit, c]

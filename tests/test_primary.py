@@ -28,6 +28,14 @@ def test_smoothed_return_and_drawdown_by_hand():
     assert max_drawdown(steps, np.arange(10.0), window=100) == 0.0  # a rising curve never falls
 
 
+def test_obrien_fleming_bounds_are_the_same_in_every_run():
+    """PRIMARY.md's amendment of 2026-12-22 09:40 UTC: the normal integrals use a fixed seed, so the
+    thresholds are the same bits in every call (unseeded, look 3's moved in the fifth digit)."""
+    a, b = obf_bounds(0.05 / 6, 3), obf_bounds(0.05 / 6, 3)
+    assert a == b
+    assert [f"{a[0]:.1e}", f"{a[1]:.5f}", f"{a[2]:.5f}"] == ["4.9e-06", "0.00123", "0.00788"]
+
+
 def test_obrien_fleming_bounds_spend_what_the_spending_function_says():
     alpha, looks = 0.05, 3
     p = obf_bounds(alpha, looks)
