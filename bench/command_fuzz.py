@@ -232,7 +232,7 @@ def _patch_work() -> list[tuple[Any, str, Any]]:
         (proxrl.train, "train"),
         (proxrl.runsets.sweep, "run_units"),
         (proxrl.runsets.reproduce, "run_units"),
-        (proxrl.evaluate, "load_run"),
+        (proxrl.evaluate, "load"),  # proxrl eval reaches its work when it loads the run (proxrl.load)
     ]
     saved = [(mod, name, getattr(mod, name)) for mod, name in targets]
     for mod, name in targets:
