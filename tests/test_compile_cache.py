@@ -60,6 +60,8 @@ def test_default_cache_folder_is_per_cpu_kind(monkeypatch, tmp_path):
     monkeypatch.setenv("HOME", str(tmp_path))
     here = default_cache_dir()
     assert here.parent == tmp_path / ".cache" / "proxrl" / "jax"
-    other = dict(prov.machine(), flags="sse4_2 avx avx2 fma", isa="avx2", vendor="AuthenticAMD")
+    # a CPU kind this machine cannot be (a made-up vendor and model), whatever CPU the test runs on
+    m = prov.machine()
+    other = dict(m, cpu=f"{m['cpu']} (another kind)", flags="sse4_2 avx", isa="avx", vendor="OtherVendor")
     monkeypatch.setattr(prov, "machine", lambda: other)
-    assert default_cache_dir().name.startswith("AuthenticAMD-avx2-") and default_cache_dir() != here
+    assert default_cache_dir().name.startswith("OtherVendor-avx-") and default_cache_dir() != here
