@@ -41,7 +41,8 @@ def configure_jax() -> None:
       ``jax_persistent_cache_min_compile_time_secs``; at 0.5 s those small ones (7.7 s together on a
       loaded 2-core machine) were compiled again by every process, so the threshold is 0 (the cache of
       a Hopper run is about 0.6 MB). ``tests/test_compile_cache.py`` checks that a second identical run
-      compiles nothing.
+      compiles nothing. Its ``programs`` subfolder holds :mod:`proxrl.aot`'s saved programs (the update
+      and the initial state, traced and lowered once).
     """
     if os.environ.get("PROXRL_ASYNC_DISPATCH", "") != "1":
         jax.config.update("jax_cpu_enable_async_dispatch", False)

@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 import proxrl.proximity as px
+from proxrl import aot
 from proxrl.algos import algorithm
 from proxrl.config import ConfigError, ConstraintConfig, TrainConfig, validate_constraint
 from proxrl.formulas.settings import resolve
@@ -111,19 +112,23 @@ def build_learner(
         nonfinite=cfg.nonfinite,
         num_epochs=epochs,
         num_minibatches=minibatches,
+        program_key=aot.program_key(cfg, model, obs_dim, act_dim),
     )
-    learner = _initial_learner(model, constraints, tx, cfg.minibatch_size, obs_dim)(jax.random.PRNGKey(cfg.seed))
-    return model, ctx, learner
+    init = _initial_learner(model, constraints, tx, cfg.minibatch_size, obs_dim, ctx.program_key)
+    return model, ctx, init(jax.random.PRNGKey(cfg.seed))
 
 
-def _initial_learner(model: Any, constraints: px.ConstraintSet, tx: Any, batch: int, obs_dim: int) -> Any:
+def _initial_learner(
+    model: Any, constraints: px.ConstraintSet, tx: Any, batch: int, obs_dim: int, key: str | None = None
+) -> Any:
     """``key -> Learner``: the initial parameters, optimizer state and constraint states, as one jitted call.
 
     Op by op (Flax's ``init``, each orthogonal initialiser, Optax's ``init``, the constraints' anchors) this
     was some 60 small programs, each traced, lowered and dispatched in every process (the persistent cache
     saves only their XLA compile): 2.3 s of a warm start on the loaded 2-core machine, against 1.1 s as one
     program (issue 36). The same operations give the same bits: every golden run's initial state (its tree,
-    dtypes and bytes) was compared with the op-by-op one, and tests/test_golden.py checks the runs."""
+    dtypes and bytes) was compared with the op-by-op one, and tests/test_golden.py checks the runs. ``key``
+    (:func:`proxrl.aot.program_key`) saves its tracing and lowering between processes (:func:`proxrl.aot.jit`)."""
 
     def init(key: jax.Array) -> Learner:
         k_init, k_learner = jax.random.split(key)
@@ -132,4 +137,4 @@ def _initial_learner(model: Any, constraints: px.ConstraintSet, tx: Any, batch: 
         cstates = constraints.init(params, model.outputs, dummy_obs)
         return Learner(params, tx.init(params), cstates, k_learner, jnp.zeros((), jnp.int32))
 
-    return jax.jit(init)
+    return aot.jit(init, "init", None if key is None else f"{key}|batch={batch}")

@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from proxrl import aot
 from proxrl.batch import Batch, Rollout
 from proxrl.updates import STEPS, StepContext
 from proxrl.updates.common import advance_anchors
@@ -120,13 +121,14 @@ def make_update(ctx: StepContext, gamma: float, gae_lambda: float, num_seeds: in
         new = Learner(params, opt_state, cstates, key, learner.iteration + 1)
         return new, metrics
 
+    key = None if ctx.program_key is None else f"{ctx.program_key}|gamma={gamma}|lambda={gae_lambda}"
     if num_seeds == 1:
-        return jax.jit(update, donate_argnums=(0,))
+        return aot.jit(update, "update", key, donate_argnums=(0,))
 
     def update_seeds(learner: Learner, rollout: Rollout) -> tuple[Learner, dict[str, jax.Array]]:
         return jax.vmap(update)(learner, split_seeds(rollout, num_seeds))
 
-    return jax.jit(update_seeds, donate_argnums=(0,))
+    return aot.jit(update_seeds, "update_seeds", key and f"{key}|seeds={num_seeds}", donate_argnums=(0,))
 
 
 def split_seeds(rollout: Rollout, num_seeds: int) -> Rollout:

@@ -70,6 +70,8 @@ class StepContext:
     nonfinite: str = "stop"
     num_epochs: int = 1
     num_minibatches: int = 1
+    program_key: str | None = None
+    """What the update is built from, for :func:`proxrl.aot.jit` (``None``: not saved between processes)."""
 
 
 def guard_nonfinite(
