@@ -14,7 +14,9 @@ the XLA compilation of the policy and of the update, so steps/s is reported both
 
 The update's share is measured by wrapping the jitted update that ``proxrl.train`` builds
 (``proxrl.train.make_update`` is patched in this process only, to time each call to completion);
-rollout = iteration time - update time. Prints one JSON line.
+rollout = iteration time - update time. Inside the rollout, the env step (with env processes: its two
+parts, stepping the trainer's own envs and then waiting for the worker), the policy call, the running
+normalisation and the finite checks are timed too. Prints one JSON line.
 """
 
 from __future__ import annotations
@@ -83,7 +85,10 @@ def main() -> None:
 
     made: list = []  # the vector env train() made (to report env workers relieved for lack of a core)
     update_times: list[float] = []
-    inner = {"env": 0.0, "policy": 0.0, "logging": 0.0}  # cumulative s in env.step / policy call / writes
+    # cumulative s in env.step / policy call / writes; with env processes, of env.step: stepping the trainer's
+    # own envs ("local") and then waiting for the worker ("wait")
+    # "norm": the running normalisation of observations and rewards; "checks": the finite checks of a step
+    inner = {"env": 0.0, "policy": 0.0, "logging": 0.0, "local": 0.0, "wait": 0.0, "norm": 0.0, "checks": 0.0}
     marks: list[dict[str, float]] = []  # ``inner`` at the end of each iteration
     if not args.no_phases:
         make_update = ptrain.make_update
@@ -119,6 +124,15 @@ def main() -> None:
                 return out
 
             envs.step = timed_step
+            if hasattr(envs, "_check_starved"):  # a ProcessVectorEnv: its own timers of each step's two parts
+                check = envs._check_starved
+
+                def timed_check(local_s, wait_s):
+                    inner["local"] += local_s
+                    inner["wait"] += wait_s
+                    return check(local_s, wait_s)
+
+                envs._check_starved = timed_check
             made.append(envs)
             return envs
 
@@ -129,6 +143,19 @@ def main() -> None:
             return out
 
         ptrain.build_vec_env, prollout.act = timed_make_vec_env, timed_act
+
+        def timed_as(key, f):
+            def wrapper(*a, **k):
+                t = time.perf_counter()
+                out = f(*a, **k)
+                inner[key] += time.perf_counter() - t
+                return out
+
+            return wrapper
+
+        C = prollout.Collector
+        C._norm_obs, C._norm_reward = timed_as("norm", C._norm_obs), timed_as("norm", C._norm_reward)
+        prollout.check_finite_step = timed_as("checks", prollout.check_finite_step)
 
         # with --run-dir: the metrics row (CSV + TensorBoard) and the checkpoint writes (of proxrl.loop)
         import proxrl.loop as ploop
@@ -166,6 +193,7 @@ def main() -> None:
     times: list[float] = []  # row['charts/time'] at the end of each iteration
     walls: list[float] = []  # perf_counter at the callback
     cpus: list[float] = []  # process CPU time (all threads) at the callback
+    worker_cpus: list[float] = []  # the env workers' CPU time at the callback
 
     def callback(iteration: int, row: dict[str, float]) -> None:
         if row.get("seed", args.seed) != args.seed:  # one record per iteration, not per seed
@@ -173,7 +201,8 @@ def main() -> None:
         times.append(float(row["charts/time"]))
         marks.append(dict(inner))
         walls.append(time.perf_counter())
-        cpus.append(time.process_time() + children_cpu_s())
+        worker_cpus.append(children_cpu_s())
+        cpus.append(time.process_time() + worker_cpus[-1])
 
     t0 = time.perf_counter()
     ptrain.train(cfg, callback=callback)
@@ -212,6 +241,7 @@ def main() -> None:
         "cpu_s": cpus[-1] - cpus[0],  # CPU seconds of iterations 2..n, all threads
         "sps_cpu": (steps - batch) / (cpus[-1] - cpus[0]) if n_iter > 1 else float("nan"),
         "cores_used": (cpus[-1] - cpus[0]) / steady_wall if n_iter > 1 else float("nan"),
+        "worker_cpu_s": worker_cpus[-1] - worker_cpus[0],  # iterations 2..n
         "wall_s": times[-1],
         "train_call_s": t1 - t0,
         "first_iter_s": times[0],
@@ -250,6 +280,10 @@ def main() -> None:
                 "env_s": marks[-1]["env"] - marks[0]["env"],
                 "policy_s": marks[-1]["policy"] - marks[0]["policy"],
                 "logging_s": marks[-1]["logging"] - marks[0]["logging"],
+                "env_local_s": marks[-1]["local"] - marks[0]["local"],
+                "env_wait_s": marks[-1]["wait"] - marks[0]["wait"],
+                "norm_s": marks[-1]["norm"] - marks[0]["norm"],
+                "checks_s": marks[-1]["checks"] - marks[0]["checks"],
             }
     emit(rec)
 

@@ -76,7 +76,7 @@ def sim_for(name: str) -> str:
     """The bare simulator a contender is compared with: the same env backend."""
     if name.endswith("envpool"):
         return SIM_ENVPOOL
-    if name.endswith("2 env processes"):
+    if "2 env processes" in name:
         return SIM_PROCS
     return SIM_SYNC if name.endswith("gymnasium-sync") else SIM_NAME
 
@@ -109,6 +109,11 @@ CSV_FIELDS = [
     "env_s",
     "policy_s",
     "logging_s",
+    "env_local_s",
+    "env_wait_s",
+    "norm_s",
+    "checks_s",
+    "worker_cpu_s",
     "first_rollout_s",
     "import_s",
     "process_s",
@@ -550,6 +555,35 @@ def write_md(path: Path, ctx: dict[str, Any], names: list[str], rows: list[dict[
         other = [(r["rollout_s"] - r["env_s"] - r["policy_s"] - (r.get("logging_s") or 0.0)) * p for r, p in timed]
         parts = [mmm(x, 3) if x else "–" for x in (env, pol, other)] + [mmm(logs, 4) if any(logs) else "–"]
         lines.append(f"| {n} | {mmm(ro, 3)} | {' | '.join(parts)} | {mmm(up, 3)} | {mmm([2048.0 / x for x in ro])} |")
+    split = []
+    for n in names:
+        rs = [r for r in by[n] if isinstance(r.get("norm_s"), float) and isinstance(r.get("rollout_s"), float)]
+        if not rs:
+            continue
+        per = [2048.0 / (r["steps"] - 2048) for r in rs]
+
+        def cell(key: str, rs: list[dict[str, Any]] = rs, per: list[float] = per) -> str:
+            xs = [r[key] * q for r, q in zip(rs, per, strict=True) if isinstance(r.get(key), float)]
+            return mmm(xs, 3) if any(xs) else "–"
+
+        split.append(
+            f"| {n} | {cell('env_s')} | {cell('env_local_s')} | {cell('env_wait_s')} | {cell('norm_s')} | "
+            f"{cell('checks_s')} |"
+        )
+    if split:
+        lines += [
+            "",
+            "### Inside proxrl's rollout (steady state, s per 2048 steps, median over rounds)",
+            "",
+            "| contender | env.step | of it: the trainer's own envs | of it: waiting for the worker | "
+            "normalisation | finite checks |",
+            "|---|---|---|---|---|---|",
+            *split,
+            "",
+            "With env processes, *env.step* is the hand-off, stepping the trainer's own envs (`ProcessVectorEnv`'s "
+            "own timer), waiting for the worker after that, and joining the halves. A wait near 0 means the worker "
+            "finished its envs first and sat idle while the trainer ran the policy and the host work.",
+        ]
     lines += [
         "",
         "SB3's phases cover all its iterations (it has no compile step); proxrl's, SBX's and CleanRL's leave "
