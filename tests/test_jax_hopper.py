@@ -22,6 +22,9 @@ pytest.importorskip("mujoco.mjx", reason="needs mujoco-mjx: pip install proxrl[m
 from proxrl.jax_envs import make  # noqa: E402
 from proxrl.jax_envs.hopper import Hopper  # noqa: E402
 
+# one xdist worker runs the module, so the jitted MJX step (about 30 s to compile) is compiled once, not per worker
+pytestmark = pytest.mark.xdist_group("jax_hopper")
+
 OBS_ATOL = 1e-4
 REWARD_ATOL = 1e-5
 

@@ -265,6 +265,7 @@ def hopper_run(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ondevice_hopper")  # one worker builds the fixture (an MJX compile of ~1 min), not two
 def test_a_jax_backend_run_loads_and_acts_on_gymnasium_hopper(hopper_run):
     """Its checkpoint records Gymnasium's spaces, so proxrl.load and eval work on the real Hopper-v5."""
     cfg, r = hopper_run
@@ -277,6 +278,7 @@ def test_a_jax_backend_run_loads_and_acts_on_gymnasium_hopper(hopper_run):
     assert (Path(cfg.run_dir) / "metrics.csv").exists()
 
 
+@pytest.mark.xdist_group("ondevice_hopper")
 def test_train_on_device_hopper(hopper_run):
     cfg, r = hopper_run
     _check_rows(r, cfg)
