@@ -75,7 +75,7 @@ def _external_code() -> bool:
     from proxrl.registry import KINDS, registry
 
     builders = [spec.build for kind in KINDS for spec in registry(kind).values()] + list(NETWORKS.values())
-    return any(not getattr(b, "__module__", "").startswith("proxrl") for b in builders)
+    return any(not (getattr(b, "__module__", None) or "").startswith("proxrl") for b in builders)
 
 
 def program_key(cfg: Any, model: Any, obs_dim: int, act_dim: int) -> str | None:

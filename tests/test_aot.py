@@ -112,6 +112,19 @@ def test_program_key_holds_every_setting_but_those_that_cannot_change_a_program(
     assert aot.program_key(TrainConfig(imports=("json",)), model, 11, 3) is None  # a plugin's code: not saved
 
 
+def test_a_network_or_extension_from_outside_proxrl_is_never_saved(monkeypatch):
+    """A builder from a plugin (its module is not proxrl's, or None for code made by exec) turns saving off."""
+    from proxrl.nets import NETWORKS, ActorCritic
+
+    model = ActorCritic(11, 3)
+    assert aot.program_key(TrainConfig(), model, 11, 3) is not None
+    made_by_exec = eval("lambda cfg, obs_space, act_space: None", {})
+    assert made_by_exec.__module__ is None
+    for builder in (made_by_exec, _fn):
+        monkeypatch.setitem(NETWORKS, "plugin_net", builder)
+        assert aot.program_key(TrainConfig(), model, 11, 3) is None
+
+
 WALL = ("charts/sps", "charts/time")
 """Metrics of the wall clock, not of the run."""
 
