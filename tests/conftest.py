@@ -1,5 +1,14 @@
-import jax
-import pytest
+import os
+
+# One env process per training run in the suite: `make test` already runs one pytest-xdist worker per core, the
+# case for which `proxrl sweep` and `proxrl reproduce` set the same variable for their runs. With "auto" every
+# run started its own env worker process (spawn, imports, a second process per core): about 18% of the wall time
+# of test_train, test_resume and test_first_hour on a 2-core machine. Tests of the worker processes set
+# env_processes themselves or clear this variable (tests/test_env_workers.py); it reaches subprocesses too.
+os.environ.setdefault("PROXRL_AUTO_ENV_PROCESSES", "1")
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 from proxrl import PPOConfig, TrainConfig
 

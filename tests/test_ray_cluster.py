@@ -1,7 +1,8 @@
 """A sweep through ``--ray-address`` on a real two-node Ray cluster survives losing a node (issue #16).
 
 Two nodes are started on this machine with ``ray start --head`` and ``ray start --address`` (one
-CPU each, the second with its own ``node2`` resource); a 4-trial sweep joins them with
+CPU each, the second with its own ``node2`` resource); a 2-trial sweep (PPO and PC-PPO, one seed: one
+trial on each node at once; the 4 trials it had before tested nothing more and took longer) joins them with
 ``proxrl sweep --backend ray --ray-address``. Once a trial running on the second node has written
 checkpoints, every process of that node (raylet, workers, the trial's training process) is
 SIGKILLed at once, as when a machine is lost. The sweep must still finish with every trial's
@@ -35,7 +36,7 @@ RAY = Path(sys.executable).with_name("ray")
 ITERATIONS = 12
 SPEC = f"""
 name = "cluster"
-seeds = [0, 1]
+seeds = [0]
 
 [base]
 env = "InvertedPendulum-v5"
@@ -183,7 +184,7 @@ def test_a_sweep_through_ray_address_survives_losing_a_node(cluster, tmp_path):
     assert rc == 0, text[-3000:]
     assert "sweep done" in text
     manifest = json.loads((out / "sweep.json").read_text())
-    assert len(manifest["trials"]) == 4
+    assert len(manifest["trials"]) == 2
     for t in manifest["trials"]:  # every trial's result, each iteration once
         assert _iterations(Path(t["run_dir"])) == list(range(1, ITERATIONS + 1)), t["run_dir"]
     assert not list((out / "trials").glob("*.replaced-*"))  # nothing restarted from scratch

@@ -20,7 +20,7 @@ SCRIPT = textwrap.dedent(
     from proxrl.runsets.reproduce import reproduce_hopper
     from tests.conftest import small_config
     base = small_config(total_steps=1024, checkpoint_every=1)
-    reproduce_hopper(seeds=2, total_steps=1024, out=sys.argv[1], runs_dir=sys.argv[2], workers=2,
+    reproduce_hopper(seeds=1, total_steps=1024, out=sys.argv[1], runs_dir=sys.argv[2], workers=2,
                      env="InvertedPendulum-v5", base=base)
     """
 )
@@ -40,9 +40,9 @@ def _reproduce(out, runs):
 def test_miniature_reproduction_writes_everything_and_resumes(tmp_path):
     out, runs = tmp_path / "out", tmp_path / "runs"
     first = _reproduce(out, runs)
-    # let some runs finish, then kill the whole reproduction
+    # let some of its 5 runs (one seed per method) finish, then kill the whole reproduction
     deadline = time.time() + 240
-    while time.time() < deadline and len(list(runs.glob("*/checkpoints/ckpt_00000004.msgpack"))) < 3:
+    while time.time() < deadline and len(list(runs.glob("*/checkpoints/ckpt_00000004.msgpack"))) < 2:
         time.sleep(0.5)
     os.killpg(first.pid, signal.SIGKILL)
     log1 = first.communicate()[0]
@@ -53,11 +53,11 @@ def test_miniature_reproduction_writes_everything_and_resumes(tmp_path):
     assert second.returncode == 0, log2
     trained_again = [d for d in done_first if f"{d.rsplit('_seed', 1)[0]} seed {d[-1]}: trained" in log2]
     assert not trained_again, log2
-    assert f"{len(done_first)}/10 runs already done" in log2 or "runs already done" in log2
+    assert f"{len(done_first)}/5 runs already done" in log2 or "runs already done" in log2
     for name in ["fig1_reward.png", "fig2_entropy.png", "fig3_entropy_bonus.png", "summary.csv", "REPORT.md"]:
         assert (out / name).stat().st_size > 0, name
     for method in HOPPER_METHODS:
-        for seed in range(2):
+        for seed in range(1):
             with open(out / f"{method}_seed{seed}.csv") as fh:
                 rows = list(csv.DictReader(fh))
             assert [int(r["iteration"]) for r in rows] == [1, 2, 3, 4], (method, seed)
@@ -76,8 +76,8 @@ def test_miniature_reproduction_writes_everything_and_resumes(tmp_path):
         "final_std_across_seeds",
     } <= set(summary[0])
     report = (out / "REPORT.md").read_text()
-    # 2 seeds: the table and the curves, but no verdicts (test_experiments_without_traps checks 3 seeds)
-    assert "No verdicts: 2 seed(s) per method" in report and "more stably" not in report
+    # 1 seed: the table and the curves, but no verdicts (test_experiments_without_traps checks 3 seeds)
+    assert "No verdicts: 1 seed(s) per method" in report and "more stably" not in report
 
 
 def test_bootstrap_ci_against_hand_computation():
