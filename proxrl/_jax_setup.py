@@ -9,7 +9,7 @@ from pathlib import Path
 
 import jax
 
-__all__ = ["configure_jax", "default_cache_dir"]
+__all__ = ["configure_jax", "default_cache_dir", "init_lapack"]
 
 
 def default_cache_dir() -> Path:
@@ -50,3 +50,48 @@ def configure_jax() -> None:
     if cache and jax.config.jax_compilation_cache_dir is None:
         jax.config.update("jax_compilation_cache_dir", cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+_LAPACK_READY: list[bool] = []
+
+
+def init_lapack() -> None:
+    """Give jaxlib's CPU LAPACK kernels their function pointers now, importing only the two modules that hold them.
+
+    jaxlib takes LAPACK from SciPy: the first LAPACK call of a process (the QR of the orthogonal
+    initialisation, in every proxrl run) makes it import ``scipy.linalg.cython_blas`` and ``cython_lapack``,
+    and importing those runs ``scipy/linalg/__init__.py``, which imports most of SciPy and NumPy's f2py,
+    strings and polynomial modules: 0.3-0.45 s of a 4.4 s warm start on the 2-core machine (issue 36). Here
+    the two extension modules are loaded under a stand-in ``scipy.linalg`` package that runs no ``__init__``,
+    jaxlib reads their pointers (``jaxlib.cpu._lapack.initialize``), and the stand-in and both modules are
+    then removed from ``sys.modules``, so that a later ``import scipy.linalg`` is the full, ordinary one.
+    Where anything of this is missing (another jaxlib, no SciPy), nothing is done and jaxlib imports SciPy
+    itself, as before. Once per process, called where the learner is built (:func:`proxrl.learner.build_learner`;
+    ``proxrl eval`` needs no LAPACK); ``tests/test_compile_cache.py`` checks JAX's QR and SciPy after it."""
+    if _LAPACK_READY:
+        return
+    _LAPACK_READY.append(True)
+    import importlib.util
+    import sys
+
+    names = ("scipy.linalg", "scipy.linalg.cython_blas", "scipy.linalg.cython_lapack")
+    if names[0] in sys.modules:  # SciPy's linalg is loaded already: jaxlib finds it there
+        return
+    try:
+        import scipy
+        from jaxlib.cpu import _lapack
+
+        spec = importlib.util.find_spec(names[0])
+        if spec is None or not hasattr(_lapack, "initialize"):
+            return
+        sys.modules[names[0]] = importlib.util.module_from_spec(spec)
+        try:
+            _lapack.initialize()
+        finally:
+            for name in names:
+                sys.modules.pop(name, None)
+            if "linalg" in vars(scipy) and not hasattr(vars(scipy)["linalg"], "qr"):
+                del scipy.linalg  # the stand-in, if the import of its submodules bound it (SciPy's module
+                # __getattr__ imports a missing submodule in full, so only its __dict__ is read here)
+    except Exception:  # noqa: BLE001 - an optimisation only: jaxlib imports SciPy itself when it needs it
+        return

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 
 import proxrl.proximity as px
 from proxrl import aot
+from proxrl._jax_setup import init_lapack
 from proxrl.algos import algorithm
 from proxrl.config import ConfigError, ConstraintConfig, TrainConfig, validate_constraint
 from proxrl.formulas.settings import resolve
@@ -85,6 +86,7 @@ def build_learner(
     """Model, step context (loss, optimizer, constraints) and the initial learner state for ``cfg``.
 
     ``model`` defaults to a Gaussian actor-critic of ``obs_dim`` -> ``act_dim``."""
+    init_lapack()  # the orthogonal initialisation's QR, without importing all of scipy.linalg
     model = model or ActorCritic.from_config(cfg.policy, obs_dim, act_dim)
     constraints, every = build_constraints(cfg.constraints(), model, cfg.num_iterations, cfg.update)
     epochs, minibatches = cfg.schedule

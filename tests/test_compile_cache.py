@@ -65,3 +65,41 @@ def test_default_cache_folder_is_per_cpu_kind(monkeypatch, tmp_path):
     other = dict(m, cpu=f"{m['cpu']} (another kind)", flags="sse4_2 avx", isa="avx", vendor="OtherVendor")
     monkeypatch.setattr(prov, "machine", lambda: other)
     assert default_cache_dir().name.startswith("OtherVendor-avx-") and default_cache_dir() != here
+
+
+_LAPACK = """
+import sys
+import numpy as np
+from proxrl._jax_setup import configure_jax, init_lapack
+
+configure_jax()
+init_lapack()
+assert "scipy.linalg" not in sys.modules, "init_lapack imported all of scipy.linalg"
+import jax
+import jax.numpy as jnp
+
+a = np.array([[4.0, 1.0, 0.5], [1.0, 3.0, 0.2], [0.5, 0.2, 2.0]], np.float32)
+q, r = jnp.linalg.qr(jnp.asarray(a))  # LAPACK geqrf/orgqr through the pointers init_lapack gave jaxlib
+np.testing.assert_allclose(np.asarray(q @ r), a, atol=1e-5)
+np.testing.assert_allclose(np.sort(np.asarray(jnp.linalg.eigvalsh(a))), np.linalg.eigvalsh(a), rtol=1e-5)
+np.testing.assert_allclose(np.asarray(jnp.linalg.solve(a, jnp.ones(3))), np.linalg.solve(a, np.ones(3)), rtol=1e-5)
+import flax.linen as nn
+
+w = nn.initializers.orthogonal()(jax.random.key(0), (6, 6))
+np.testing.assert_allclose(np.asarray(w @ w.T), np.eye(6), atol=1e-5)
+assert "scipy.linalg" not in sys.modules, "JAX's LAPACK calls imported scipy.linalg"
+import scipy.linalg  # the full, ordinary module afterwards
+import scipy.linalg.cython_lapack
+
+np.testing.assert_allclose(scipy.linalg.qr(a)[1], np.linalg.qr(a)[1], rtol=1e-5)
+assert hasattr(scipy.linalg.cython_lapack, "__pyx_capi__")
+print("ok")
+"""
+
+
+def test_lapack_kernels_without_the_import_of_scipy_linalg():
+    """proxrl._jax_setup.init_lapack (issue 36): JAX's CPU QR, eigh and solve are right, and the orthogonal
+    initialisation orthogonal, with only SciPy's two LAPACK extension modules loaded; a later
+    ``import scipy.linalg`` is the full module."""
+    out = subprocess.run([sys.executable, "-c", _LAPACK], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-3000:]
