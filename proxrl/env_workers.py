@@ -28,6 +28,7 @@ import json
 import mmap
 import os
 import pickle
+import select
 import signal
 import socket
 import subprocess
@@ -74,9 +75,14 @@ RETRY_MAX_WINDOWS = 256
 
 def _recv(conn: Connection, spin_s: float = SPIN_S) -> bytes:
     """``conn.recv_bytes()``, polling for up to ``spin_s`` first: waking a process that sleeps in the
-    kernel takes tens of microseconds (more in a VM), as long as a small env step."""
+    kernel takes tens of microseconds (more in a VM), as long as a small env step.
+
+    The poll is one ``select.poll`` object for the call, not ``conn.poll()``: that builds a new selector
+    each time (``multiprocessing.connection.wait``), some 15-20 us a check, about 11 checks a vector step."""
+    poller = select.poll()
+    poller.register(conn.fileno(), select.POLLIN)
     end = time.perf_counter() + spin_s
-    while not conn.poll() and time.perf_counter() < end:
+    while not poller.poll(0) and time.perf_counter() < end:
         pass
     return conn.recv_bytes()
 
