@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
 import re
@@ -52,9 +53,7 @@ def configure_jax() -> None:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
-_LAPACK_READY: list[bool] = []
-
-
+@functools.cache
 def init_lapack() -> None:
     """Give jaxlib's CPU LAPACK kernels their function pointers now, importing only the two modules that hold them.
 
@@ -68,9 +67,6 @@ def init_lapack() -> None:
     Where anything of this is missing (another jaxlib, no SciPy), nothing is done and jaxlib imports SciPy
     itself, as before. Once per process, called where the learner is built (:func:`proxrl.learner.build_learner`;
     ``proxrl eval`` needs no LAPACK); ``tests/test_compile_cache.py`` checks JAX's QR and SciPy after it."""
-    if _LAPACK_READY:
-        return
-    _LAPACK_READY.append(True)
     import importlib.util
     import sys
 

@@ -78,7 +78,7 @@ def _recv(conn: Connection, spin_s: float = SPIN_S) -> bytes:
     kernel takes tens of microseconds (more in a VM), as long as a small env step.
 
     The poll is one ``select.poll`` object for the call, not ``conn.poll()``: that builds a new selector
-    each time (``multiprocessing.connection.wait``), some 15-20 us a check, about 11 checks a vector step."""
+    each time (``multiprocessing.connection.wait``): 9.2 us a check against 1.6 us here, ~11 checks a vector step."""
     poller = select.poll()
     poller.register(conn.fileno(), select.POLLIN)
     end = time.perf_counter() + spin_s
